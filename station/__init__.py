@@ -1,0 +1,4 @@
+"""station: aircraft mass properties from one swing in a bifilar pendulum rig."""
+from __future__ import annotations
+
+__version__ = "0.1.0"

@@ -1,0 +1,277 @@
+"""Import IMU logs from other tools into an ImuSeries.
+
+CSV: one header line, then one sample per row. Columns are found by header name (case-insensitive):
+    t            acquisition time [s]
+    p, q, r      body rates in F_M [rad/s]
+    ax, ay, az   specific forces in F_M [m/s^2]
+or mapped (CLI syntax ``--map t=Time:ms --map q=yGyro:deg/s``, see parse_map). The anti-aliasing
+filter delay is removed on import: t = t_acq - rig.filter_delay.
+
+Rows that hold no sample are dropped, not reported:
+  - empty rows: every mapped channel field empty (blank lines, comment or status rows);
+  - a trailing summary block (loggers append "Flip Data"/"Impact Data" rows with t = 0 or a small t):
+    the rows at the end of the file whose t does not continue the time axis (t not a number, or not
+    after the last sample's t), provided an empty row separates them from the samples, or their t
+    is 0.0 after a positive t.
+Any other unusable field is a DataError naming the file, the line and the column.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping
+from operator import itemgetter
+from pathlib import Path
+
+import numpy as np
+
+from station.errors import DataError
+from station.rig import Rig
+from station.series import CHANNELS, ImuSeries
+
+G0 = 9.80665  # standard gravity [m/s^2], for forces logged in g
+TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
+RATE_UNITS: dict[str, float] = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
+FORCE_UNITS: dict[str, float] = {"m/s^2": 1.0, "m/s2": 1.0, "g": G0}
+UNITS: dict[str, dict[str, float]] = {
+    "t": TIME_UNITS,
+    **{c: RATE_UNITS for c in ("p", "q", "r")},
+    **{c: FORCE_UNITS for c in ("ax", "ay", "az")},
+}
+MIN_SAMPLES = 20
+MIN_DURATION = 2.0  # [s]
+MAX_RATE = 20.0  # [rad/s] beyond this a swinging aircraft's rates are not plausible
+MAX_FORCE = 100.0  # [m/s^2] likewise for specific forces
+
+ColumnMap = dict[str, tuple[str, str | None]]
+
+
+def parse_map(spec: str) -> tuple[str, tuple[str, str | None]]:
+    """One ``--map CHANNEL=COLUMN[:UNIT]`` option as (channel, (column, unit or None)).
+
+    channel : t, p, q, r, ax, ay or az (case-insensitive)
+    unit : t: s, ms, us; p q r: rad/s, deg/s; ax ay az: m/s^2, g. None: the SI default.
+    """
+    name, eq, rest = spec.partition("=")
+    channel = name.strip().lower()
+    usage = f"--map {spec}: expected CHANNEL=COLUMN[:UNIT], e.g. q=yGyro:deg/s"
+    if not eq or not channel or not rest.strip():
+        raise DataError(usage)
+    if channel not in UNITS:
+        raise DataError(f"--map {spec}: unknown channel {name.strip()!r} "
+                        f"(expected one of: t, {', '.join(CHANNELS)})")
+    column, colon, unit = rest.rpartition(":")
+    if not colon:
+        column, unit = rest, None
+    else:
+        unit = unit.strip()
+        if unit not in UNITS[channel]:
+            raise DataError(f"--map {spec}: unknown unit {unit!r} for {channel} "
+                            f"(expected one of: {', '.join(UNITS[channel])})")
+    column = column.strip()
+    if not column:
+        raise DataError(usage)
+    return channel, (column, unit)
+
+
+def _default_unit(channel: str) -> str:
+    return next(iter(UNITS[channel]))
+
+
+def _numbers(fields: np.ndarray) -> np.ndarray:
+    """Floats of an array of strings; NaN where a field is not a number."""
+    try:
+        return fields.astype(float)
+    except ValueError:
+        out = np.empty(fields.size)
+        for i, s in enumerate(fields):
+            try:
+                out[i] = float(s)
+            except ValueError:
+                out[i] = np.nan
+        return out
+
+
+def _summary_start(t: np.ndarray, separated: np.ndarray) -> int:
+    """Index of the first row of the trailing summary block (len(t) if there is none).
+
+    t : time of each non-empty row, NaN where not a number
+    separated : whether an empty row lies just before each row
+    """
+    start = t.size
+    tail_max = -math.inf
+    all_zero = True
+    for s in range(t.size - 1, 0, -1):
+        if math.isnan(t[s]):
+            all_zero = False
+        else:
+            tail_max = max(tail_max, t[s])
+            all_zero = all_zero and t[s] == 0.0
+        prev = t[s - 1]
+        if not (math.isfinite(prev) and tail_max <= prev):
+            break
+        if separated[s] or (all_zero and prev > 0.0):
+            start = s
+    return start
+
+
+def import_csv(path: str | Path, rig: Rig, maps: Mapping[str, tuple[str, str | None]] | None = None
+               ) -> ImuSeries:
+    """An ImuSeries from a CSV log, with the rig's filter delay removed.
+
+    path : the CSV file (header line, then samples)
+    rig : the rig; its filter_delay [s] is subtracted from the logged times
+    maps : channel -> (column, unit or None), from parse_map; unmapped channels use their own names
+    Raises DataError (one line: file, line, column, what was expected and found) if the data are unusable.
+    """
+    where = str(path)
+    maps = dict(maps or {})
+    for channel in maps:
+        if channel not in UNITS:
+            raise DataError(f"{where}: unknown channel {channel!r} in the column map "
+                            f"(expected one of: t, {', '.join(CHANNELS)})")
+    try:
+        f = open(path, newline="", encoding="utf-8-sig", errors="replace")
+    except FileNotFoundError:
+        raise DataError(f"{where}: file not found") from None
+    except IsADirectoryError:
+        raise DataError(f"{where}: is a directory, expected a CSV file") from None
+    except OSError as e:
+        raise DataError(f"{where}: cannot read: {e.strerror}") from None
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = next(reader, None)
+            if header is None or not any(h.strip() for h in header):
+                raise DataError(f"{where}: empty file (expected a header line naming the columns)")
+            names = [h.strip() for h in header]
+            columns, units = _resolve_columns(names, maps, where)
+            idx = list(columns.values())
+            width = max(idx) + 1
+            get = itemgetter(*idx)
+            pad = [""] * width
+            rows: list[tuple[str, ...]] = []
+            lines: list[int] = []
+            for row in reader:
+                if len(row) < width:
+                    row = row + pad[len(row):]
+                rows.append(get(row))
+                lines.append(reader.line_num)
+        except csv.Error as e:
+            raise DataError(f"{where}: line {reader.line_num}: not valid CSV: {e}") from None
+    if not rows:
+        raise DataError(f"{where}: header only, no data rows")
+    labels = {c: names[i] for c, i in columns.items()}
+    return _series(np.array(rows, dtype=str), np.array(lines), labels, units, rig, where)
+
+
+def _resolve_columns(names: list[str], maps: ColumnMap, where: str
+                     ) -> tuple[dict[str, int], dict[str, str]]:
+    """Column index and unit of each channel found; t first."""
+    lower = [n.lower() for n in names]
+    shown = ", ".join(names)
+    columns: dict[str, int] = {}
+    units: dict[str, str] = {}
+    for channel in ("t", *CHANNELS):
+        column, unit = maps.get(channel, (channel, None))
+        hits = [i for i, n in enumerate(lower) if n == column.lower()]
+        if len(hits) > 1:
+            raise DataError(f"{where}: column {column} appears {len(hits)} times in the header; "
+                            f"map {channel} to one column by a unique name")
+        if not hits:
+            if channel in maps:
+                raise DataError(f"{where}: mapped column {column} (--map {channel}={column}) "
+                                f"not in the header (columns: {shown})")
+            if channel == "t":
+                raise DataError(f"{where}: no t column (columns: {shown}); "
+                                "map the time column with --map t=COL[:s|ms|us]")
+            continue
+        columns[channel] = hits[0]
+        units[channel] = unit or _default_unit(channel)
+    if len(columns) == 1:
+        raise DataError(f"{where}: no channel columns: expected one or more of "
+                        f"{', '.join(CHANNELS)} (columns: {shown}); map them with --map p=COL")
+    return columns, units
+
+
+def _series(fields: np.ndarray, lines: np.ndarray, labels: dict[str, str], units: dict[str, str],
+            rig: Rig, where: str) -> ImuSeries:
+    """Check and convert the mapped fields (columns: t, then the channels in `labels` order)."""
+    names = list(labels)
+    blank = np.strings.strip(fields) == ""
+    empty = blank[:, 1:].all(axis=1)
+    kept = np.flatnonzero(~empty)
+    if kept.size == 0:
+        raise DataError(f"{where}: no data rows (every row has its channel fields empty)")
+    separated = np.diff(kept, prepend=-1) > 1
+    t_raw = _numbers(fields[kept, 0])
+    start = _summary_start(t_raw, separated)
+    dropped_empty = lines[empty].tolist()
+    dropped_summary = lines[kept[start:]].tolist()
+    rows = kept[:start]
+    fields, lines = fields[rows], lines[rows]
+
+    values = np.empty((rows.size, len(names)))
+    values[:, 0] = t_raw[:start]
+    for j in range(1, len(names)):
+        values[:, j] = _numbers(fields[:, j])
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]  # the first bad field in file order
+        text = fields[i, j].strip()
+        found = f'"{text}"' if text else "an empty field"
+        raise DataError(f"{where}: line {lines[i]}, column {labels[names[j]]} ({names[j]}): "
+                        f"expected {'a time' if j == 0 else 'a number'}, found {found}")
+
+    t_acq = values[:, 0] * TIME_UNITS[units["t"]]
+    dt = np.diff(t_acq)
+    back = np.flatnonzero(dt <= 0)
+    if back.size:
+        k = back[0]
+        a, b = lines[k], lines[k + 1]
+        if dt[k] == 0:
+            raise DataError(f"{where}: duplicate time at line {b}: t = {t_acq[k + 1]:.9g} s "
+                            f"on lines {a} and {b}")
+        raise DataError(f"{where}: time goes backwards at line {b}: t = {t_acq[k + 1]:.9g} s "
+                        f"after {t_acq[k]:.9g} s on line {a}")
+    if t_acq.size < MIN_SAMPLES:
+        raise DataError(f"{where}: too short: {t_acq.size} samples, need at least {MIN_SAMPLES}")
+    span = t_acq[-1] - t_acq[0]
+    if span < MIN_DURATION:
+        raise DataError(f"{where}: too short: {span:.3g} s of data, need at least {MIN_DURATION:g} s")
+
+    y = np.full((t_acq.size, len(CHANNELS)), np.nan)
+    for j, name in enumerate(names[1:], start=1):
+        y[:, CHANNELS.index(name)] = values[:, j] * UNITS[name][units[name]]
+    _check_plausible(y, labels, units, where)
+    meta = {
+        "source": where,
+        "format": "csv",
+        "columns": dict(labels),
+        "units": dict(units),
+        "filter_delay": rig.filter_delay,
+        "dropped_empty_lines": dropped_empty,
+        "dropped_summary_lines": dropped_summary,
+    }
+    return ImuSeries(t_acq - rig.filter_delay, y, t_acq, meta)
+
+
+def _check_plausible(y: np.ndarray, labels: dict[str, str], units: dict[str, str], where: str) -> None:
+    """DataError if rates or specific forces are too large to come from a swing: wrong units."""
+    for group, limit, unit in ((("p", "q", "r"), MAX_RATE, "rad/s"), (("ax", "ay", "az"), MAX_FORCE, "m/s^2")):
+        present = [c for c in group if c in labels]
+        if not present:
+            continue
+        peaks = {c: float(np.max(np.abs(y[:, CHANNELS.index(c)]))) for c in present}
+        c = max(peaks, key=peaks.get)
+        if peaks[c] <= limit:
+            continue
+        col = labels[c]
+        head = (f"{where}: {'rates' if unit == 'rad/s' else 'specific forces'} reach "
+                f"{peaks[c]:.3g} {unit} in column {col} ({c}), more than {limit:g} {unit}")
+        if unit == "rad/s" and units[c] == "rad/s":
+            raise DataError(f"{head}: were they logged in deg/s? use --map {c}={col}:deg/s")
+        if unit == "m/s^2" and units[c] != "g":
+            raise DataError(f"{head}: check the units (mg or cm/s^2?); supported: m/s^2, g "
+                            f"(--map {c}={col}:g)")
+        raise DataError(f"{head}: implausible for a pendulum swing even in {units[c]}")

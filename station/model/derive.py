@@ -1,0 +1,435 @@
+r"""Derive the bifilar rig's equations of motion with sympy and write station/model/generated.py.
+
+A development-time tool: it imports sympy, and the estimator never imports it at run time.
+``python -m station.model.derive`` rebuilds ``generated.py`` (plain numpy) from what is derived here.
+
+Geometry (the paper's Fig. 3). F_I: origin midway between the upper hinges P and Q, X forward,
+Y right, Z down, gravity g along +Z. Rear view (looking forward, along +X), system at rest::
+
+        P = (0, -d, 0)         origin of F_I        Q = (0, +d, 0)
+    ========o--------------------+--------------------o========  ---> Y_I (right)
+            |                    |                    |
+            |  arm, length R_o   |                    |  arm, length R_o
+            |  ball hinges at    |                    |  ball hinges at
+            |  both ends         |                    |  both ends
+            |                    |                    |
+      P'    o--------------------O--------------------o    Q'     lower hinges, on the body;
+                                 |<-- e -->|                      O their midpoint, (0, 0, R_o)
+                                 |         |
+                                 r         |
+                                 |         |
+                                 +---------G   c.g. = O + R_IB (0, e, r)   (r > 0: below P'Q')
+                                 |
+                                 v Z_I (down)
+
+Side view from the right (looking along -Y): longitudinal sway sigma, pitch theta::
+
+        P, Q  o-----------------------------> X_I (forward)
+              |`.
+              |  `.   R_o + R
+              |s   `.
+              |      `.
+              v        O      P'Q' line, on the body
+             Z_I       :
+                       : r    (F_B through G, parallel to F_I at rest; theta about Y_B)
+                       G
+
+    O = (R_o + R) (sin sigma, -sin tau cos sigma, cos sigma cos tau)          [m, in F_I]
+
+Coordinates and constraints. The body has the six coordinates of the paper's eq. (1),
+x = [R, sigma, tau, psi, theta, phi], perturbations from rest: O's distance from the origin of F_I
+is R_o + R, and sigma, tau are the spherical angles above (positive tau moves the body to -Y, as
+eq. (3)'s -R_o Y term requires); psi, theta, phi are yaw-pitch-roll Euler angles of F_B,
+R_IB = Rz(psi) Ry(theta) Rx(phi). The arms of constant length are the two holonomic constraints
+of eq. (2),
+
+    f_1 = |P' - P|^2 - R_o^2 = 0,        f_2 = |Q' - Q|^2 - R_o^2 = 0,
+
+which make R and phi dependent on q = [sigma, tau, psi, theta]. To second order
+
+    R   = -d^2 psi^2 / (2 R_o)       (the "forcing-up effect" of a yaw: R <= 0)
+    phi = sigma psi
+
+found here by solving f_1 = f_2 = 0 as a series, not assumed.
+
+Method. T (rigid body: translation of G plus rotation, inertia tensor about G in F_B
+[[Ix, -Ixy, -Ixz], [-Ixy, Iy, -Iyz], [-Ixz, -Iyz, Iz]], Iyz = int y z dm as in the paper) and
+V = -m g Z_G are built with sympy.physics.mechanics. The dependent coordinates are eliminated
+with the constraints solved to second order, T and V are expanded to second order in q, q', and
+Lagrange's equations of that quadratic Lagrangian, divided by m, give eq. (3):
+
+    M q'' + K q = F w / m,    w = [X, Y, M, N]: X, Y at G along X_B, Y_B; M, N about Y_B, Z_B
+
+This is equivalent to eq. (1) with its Lagrange multipliers (tests/test_derive.py checks it
+against sympy's LagrangesMethod + Linearizer, which takes ~40 s instead of ~1 s). The c.g.
+velocity in F_B at first order, V_cg = J_cg q', feeds the damping model of eq. (4).
+
+Extra bodies. ``derive(extra_bodies=...)`` adds the energies of further bodies: each is an object
+with a ``name`` and an ``energies(kinematics) -> (T, V)`` method. ``ARMS`` models each pendulum arm
+as a uniform slender rod of mass m_a from P to P' (from Q to Q'), exact for any motion:
+
+    T_rod = m_a/6 (|v_A|^2 + v_A . v_B + |v_B|^2),     V_rod = -m_a g (Z_A + Z_B) / 2
+
+(the paper's suggestion 1 of its Discussion: include the dynamics of the pendulum arms).
+Generalized forces of further loads follow from the first-order Jacobians in ``LinearModel``
+(virtual power: Q = J_cg^T F_B + J_w^T M_B).
+"""
+from __future__ import annotations
+
+import hashlib
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, Sequence
+
+import sympy as sp
+from sympy.physics import mechanics as me
+
+GENERATED_PATH = Path(__file__).with_name("generated.py")
+
+# Symbols: rig geometry [m], gravity [m/s^2], mass [kg], inertia about the c.g. in F_B [kg m^2].
+R_o, d, r, e, g, m = sp.symbols("R_o d r e g m", real=True)
+Ix, Iy, Iz, Ixy, Ixz, Iyz = sp.symbols("Ix Iy Iz Ixy Ixz Iyz", real=True)
+m_a = sp.Symbol("m_a", real=True)  # mass of one pendulum arm [kg]
+# Inertia per unit mass [m^2] and arm mass ratio m_a/m [-]: the parameters of the generated code.
+Iy_m, Iz_m, Iyz_m = sp.symbols("Iy_m Iz_m Iyz_m", real=True)
+arm_mass_ratio = sp.Symbol("arm_mass_ratio", real=True)
+
+COORDINATE_NAMES = ("R", "sigma", "tau", "psi", "theta", "phi")
+INDEPENDENT = ("sigma", "tau", "psi", "theta")
+DEPENDENT = ("R", "phi")
+X_SYMBOLS: tuple[sp.Symbol, ...] = sp.symbols(" ".join(COORDINATE_NAMES), real=True)
+XD_SYMBOLS: tuple[sp.Symbol, ...] = sp.symbols(" ".join(n + "_d" for n in COORDINATE_NAMES), real=True)
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """The rig as sympy.physics.mechanics objects, coordinates as dynamicsymbols of time.
+
+    inertial : F_I;  body : F_B
+    points : "origin", "P", "Q" (upper hinges), "P'", "Q'" (lower hinges), "O", "G" (c.g.),
+        each with its position from "origin" and its velocity in F_I set
+    coordinates : the dynamicsymbols R, sigma, tau, psi, theta, phi [m, rad]
+    """
+
+    inertial: me.ReferenceFrame
+    body: me.ReferenceFrame
+    points: dict[str, me.Point]
+    coordinates: tuple[sp.Expr, ...]
+
+    def position(self, point: str) -> me.Vector:
+        """Position of a named point from the origin of F_I [m]."""
+        return self.points[point].pos_from(self.points["origin"])
+
+    def height_down(self, point: str) -> sp.Expr:
+        """Z_I coordinate of a named point (positive down) [m]."""
+        return self.position(point).dot(self.inertial.z)
+
+    def velocity(self, point: str) -> me.Vector:
+        """Velocity of a named point in F_I [m/s]."""
+        return self.points[point].vel(self.inertial)
+
+    def plain(self, expr: sp.Expr) -> sp.Expr:
+        """expr with the coordinates and their rates as the plain symbols X_SYMBOLS, XD_SYMBOLS."""
+        t = me.dynamicsymbols._t
+        # Rates first, so that x(t) -> x does not turn dx/dt into d(x)/dt = 0.
+        rates = {c.diff(t): s for c, s in zip(self.coordinates, XD_SYMBOLS)}
+        return sp.sympify(expr).xreplace(rates).xreplace(dict(zip(self.coordinates, X_SYMBOLS)))
+
+
+class ExtraBody(Protocol):
+    """A body added to the suspended aircraft: its kinetic and potential energy [J]."""
+
+    name: str
+
+    def energies(self, kin: Kinematics) -> tuple[sp.Expr, sp.Expr]: ...
+
+
+@dataclass(frozen=True)
+class SlenderRod:
+    """Uniform slender rod between two named points (no inertia about its own axis).
+
+    Its points move as x(s) = A + s (B - A), s in [0, 1], so integrating over the length gives
+    T = mass/6 (|v_A|^2 + v_A.v_B + |v_B|^2) and V = -mass g (Z_A + Z_B)/2 exactly.
+    """
+
+    name: str
+    end_a: str
+    end_b: str
+    mass: sp.Expr
+
+    def energies(self, kin: Kinematics) -> tuple[sp.Expr, sp.Expr]:
+        va, vb = kin.velocity(self.end_a), kin.velocity(self.end_b)
+        kinetic = self.mass / 6 * (va.dot(va) + va.dot(vb) + vb.dot(vb))
+        potential = -self.mass * g * (kin.height_down(self.end_a) + kin.height_down(self.end_b)) / 2
+        return kinetic, potential
+
+
+ARMS: tuple[SlenderRod, ...] = (SlenderRod("arm P-P'", "P", "P'", m_a), SlenderRod("arm Q-Q'", "Q", "Q'", m_a))
+
+
+def rig_kinematics() -> Kinematics:
+    """Frames and points of the rig (module docstring sketch), coordinates as dynamicsymbols."""
+    coords = me.dynamicsymbols(" ".join(COORDINATE_NAMES))
+    R, sigma, tau, psi, theta, phi = coords
+    N = me.ReferenceFrame("N")
+    B = me.ReferenceFrame("B")
+    B.orient_body_fixed(N, (psi, theta, phi), "ZYX")  # N.dcm(B) = Rz(psi) Ry(theta) Rx(phi)
+    origin = me.Point("origin")
+    origin.set_vel(N, 0)
+    pts = {"origin": origin}
+    pts["P"] = origin.locatenew("P", -d * N.y)
+    pts["Q"] = origin.locatenew("Q", d * N.y)
+    o_dir = sp.sin(sigma) * N.x - sp.sin(tau) * sp.cos(sigma) * N.y + sp.cos(sigma) * sp.cos(tau) * N.z
+    pts["O"] = origin.locatenew("O", (R_o + R) * o_dir)
+    pts["P'"] = pts["O"].locatenew("P'", -d * B.y)
+    pts["Q'"] = pts["O"].locatenew("Q'", d * B.y)
+    pts["G"] = pts["O"].locatenew("G", e * B.y + r * B.z)
+    for name, pt in pts.items():
+        if name != "origin":
+            pt.set_vel(N, pt.pos_from(origin).dt(N))
+    return Kinematics(N, B, pts, tuple(coords))
+
+
+@dataclass(frozen=True)
+class NonlinearModel:
+    """Exact energies and constraints in plain symbols (no functions of time).
+
+    coordinates : x = [R, sigma, tau, psi, theta, phi] [m, rad];  speeds : their rates [m/s, rad/s]
+    kinetic, potential : T(x, x') and V(x) [J]; V = -m g Z_G (+ extra bodies), zero at Z_I = 0
+    constraints : (f_1, f_2) of eq. (2), zero when the arms have length R_o [m^2]
+    """
+
+    coordinates: tuple[sp.Symbol, ...]
+    speeds: tuple[sp.Symbol, ...]
+    kinetic: sp.Expr
+    potential: sp.Expr
+    constraints: tuple[sp.Expr, ...]
+
+
+def aircraft_body(kin: Kinematics) -> me.RigidBody:
+    """The aircraft as a rigid body at G, potential energy -m g Z_G set (Z down)."""
+    inertia = me.inertia(kin.body, Ix, Iy, Iz, ixy=-Ixy, iyz=-Iyz, izx=-Ixz)
+    body = me.RigidBody("aircraft", kin.points["G"], kin.body, m, (inertia, kin.points["G"]))
+    body.potential_energy = -m * g * kin.height_down("G")
+    return body
+
+
+def arm_constraints(kin: Kinematics) -> tuple[sp.Expr, sp.Expr]:
+    """f_1, f_2 of eq. (2): |P' - P|^2 - R_o^2 and |Q' - Q|^2 - R_o^2 [m^2]."""
+    arms = (kin.points[low].pos_from(kin.points[up]) for up, low in (("P", "P'"), ("Q", "Q'")))
+    f_1, f_2 = (arm.dot(arm) - R_o**2 for arm in arms)
+    return f_1, f_2
+
+
+def nonlinear_model(extra_bodies: Sequence[ExtraBody] = ()) -> NonlinearModel:
+    """Exact T, V and constraints of the aircraft (a rigid body) plus any extra bodies."""
+    kin = rig_kinematics()
+    aircraft = aircraft_body(kin)
+    kinetic, potential = aircraft.kinetic_energy(kin.inertial), aircraft.potential_energy
+    for body in extra_bodies:
+        t_body, v_body = body.energies(kin)
+        kinetic, potential = kinetic + t_body, potential + v_body
+    return NonlinearModel(X_SYMBOLS, XD_SYMBOLS, kin.plain(kinetic), kin.plain(potential),
+                          tuple(kin.plain(f) for f in arm_constraints(kin)))
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Eq. (3) derived: M q'' + K q = F w / m for q = [sigma, tau, psi, theta], per unit aircraft mass.
+
+    mass : M (4x4) [m^2];  stiffness : K (4x4), g included [m^2/s^2]
+    forces : F (4x4), Q = F [X, Y, M, N] with X, Y [N] at G along X_B, Y_B, M, N [N m] about Y_B, Z_B
+    cg_velocity : J_cg (3x4), V_cg in F_B = J_cg q' at first order [m]
+    rate_jacobian : J_w (3x4), body rates [p, q, r] in F_B = J_w q' at first order [-]
+    dependent : {"R": ..., "phi": ...} second-order series of the dependent coordinates [m, rad]
+    independent : the symbols of q
+    """
+
+    mass: sp.Matrix
+    stiffness: sp.Matrix
+    forces: sp.Matrix
+    cg_velocity: sp.Matrix
+    rate_jacobian: sp.Matrix
+    dependent: dict[str, sp.Expr]
+    independent: tuple[sp.Symbol, ...]
+
+
+def _hessian_at_rest(expr: sp.Expr, variables: Sequence[sp.Symbol], rest: dict) -> sp.Matrix:
+    return sp.Matrix(len(variables), len(variables),
+                     lambda i, j: sp.diff(expr, variables[i], variables[j]).xreplace(rest))
+
+
+def _scatter(rows: dict[int, sp.Expr]) -> sp.Matrix:
+    """6x1 column over x with the given rows filled (expanded), zero elsewhere."""
+    return sp.Matrix([sp.expand(rows.get(i, 0)) for i in range(len(COORDINATE_NAMES))])
+
+
+def derive(extra_bodies: Sequence[ExtraBody] = ()) -> LinearModel:
+    """Linearise the rig about rest in q = [sigma, tau, psi, theta]: eq. (3), per unit mass.
+
+    With x(eps) = eps x1 + eps^2 x2 (x1 = q on the independent rows, x2 = 0 there), the
+    constraints f(x) = 0 give order by order
+        J x1 = 0                          -> x1 on the dependent rows (here 0)
+        J x2 + 1/2 x1^T H_f x1 = 0        -> x2 on the dependent rows: R and phi to second order
+    and V(x(eps)) = V0 + eps grad V . x1 + eps^2 (1/2 x1^T H_V x1 + grad V . x2) + ...
+    The eps term must vanish (rest is an equilibrium): checked. T is a quadratic form in the rates,
+    so to second order T = 1/2 x1'^T (d^2T/dx'^2 at rest) x1'.
+    """
+    nl = nonlinear_model(extra_bodies)
+    x, xd = nl.coordinates, nl.speeds
+    rest = {s: 0 for s in (*x, *xd)}
+    ind = [COORDINATE_NAMES.index(n) for n in INDEPENDENT]
+    dep = [COORDINATE_NAMES.index(n) for n in DEPENDENT]
+    q = tuple(x[i] for i in ind)
+    f = sp.Matrix(nl.constraints)
+
+    jac = f.jacobian(x).xreplace(rest)
+    j_dep, j_ind = jac[:, dep], jac[:, ind]
+    if j_dep.det() == 0:
+        raise ValueError("constraints do not determine R and phi at rest: dependent Jacobian singular")
+    x1 = _scatter({**dict(zip(ind, q)), **dict(zip(dep, -j_dep.LUsolve(j_ind * sp.Matrix(q))))})
+    second = sp.Matrix([(x1.T * _hessian_at_rest(fk, x, rest) * x1)[0] / 2 for fk in f])
+    x2 = _scatter(dict(zip(dep, -j_dep.LUsolve(second))))
+    dependent = {n: sp.factor(x1[i] + x2[i]) for n, i in zip(DEPENDENT, dep)}
+
+    grad_v = sp.Matrix([nl.potential]).jacobian(x).xreplace(rest)
+    first = sp.expand((grad_v * x1)[0])
+    if first != 0:
+        raise ValueError(f"rest is not an equilibrium: first-order potential {first}")
+    v2 = sp.expand((x1.T * _hessian_at_rest(nl.potential, x, rest) * x1)[0] / 2 + (grad_v * x2)[0])
+
+    # Rates at first order: x1' = C q' with C = dx1/dq.
+    c = x1.jacobian(q)
+    kinetic0 = sp.expand(nl.kinetic.xreplace({s: 0 for s in x}))
+    m_full = sp.hessian(kinetic0, xd)
+    mass = sp.simplify(c.T * m_full * c / m)
+    stiffness = sp.simplify(sp.hessian(v2, q) / m)
+
+    kin = rig_kinematics()
+
+    def body_components(vec: me.Vector) -> sp.Matrix:
+        comps = kin.plain(vec.to_matrix(kin.body))
+        return (comps.jacobian(xd).xreplace(rest) * c).applyfunc(sp.simplify)
+
+    cg_velocity = body_components(kin.velocity("G"))
+    rate_jacobian = body_components(kin.body.ang_vel_in(kin.inertial))
+    # Virtual power of X B.x + Y B.y at G and M B.y + N B.z on the body.
+    forces = sp.Matrix.hstack(cg_velocity.T[:, 0], cg_velocity.T[:, 1],
+                              rate_jacobian.T[:, 1], rate_jacobian.T[:, 2])
+
+    # Per unit aircraft mass: Ix, Ixy, Ixz (roll) must drop out, m must cancel.
+    per_unit = {Iy: Iy_m * m, Iz: Iz_m * m, Iyz: Iyz_m * m, m_a: arm_mass_ratio * m}
+    mass = mass.xreplace(per_unit).applyfunc(sp.simplify)
+    stiffness = stiffness.xreplace(per_unit).applyfunc(sp.simplify)
+    leftover = (mass.free_symbols | stiffness.free_symbols) & {m, Ix, Ixy, Ixz, Iy, Iz, Iyz, m_a}
+    if leftover:
+        raise ValueError(f"linear equations still depend on {sorted(map(str, leftover))}; expected none")
+    return LinearModel(mass, stiffness, forces, cg_velocity, rate_jacobian, dependent, q)
+
+
+# --------------------------------------------------------------------------- code generation
+
+def source_hash() -> str:
+    """SHA-256 of this file's bytes: generated.py records it so a test can see it is stale."""
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def _code(expr: sp.Expr, args: Sequence[sp.Symbol]) -> str:
+    # Only rational functions of the arguments: plain arithmetic, so complex-step inputs work.
+    if not sp.sympify(expr).is_rational_function(*args) or not expr.free_symbols <= set(args):
+        raise ValueError(f"cannot generate complex-safe code for {expr}: not a rational function of {args}")
+    return sp.pycode(expr)
+
+
+def _matrix_code(name: str, mat: sp.Matrix, args: Sequence[sp.Symbol], indent: str = "    ") -> str:
+    rows = [indent + "    [" + ", ".join(_code(v, args) for v in mat.row(i)) + "]," for i in range(mat.rows)]
+    return f"{indent}{name} = np.array([\n" + "\n".join(rows) + f"\n{indent}], dtype=dtype)\n"
+
+
+def _function_code(name: str, args: Sequence[sp.Symbol], doc: str, outputs: Sequence[tuple[str, sp.Matrix]]) -> str:
+    arglist = ", ".join(str(a) for a in args)
+    typed = ", ".join(f"{a}: Scalar" for a in args)
+    body = "".join(_matrix_code(out, mat, args) for out, mat in outputs)
+    returns = ", ".join(out for out, _ in outputs)
+    result = "np.ndarray" if len(outputs) == 1 else f"tuple[{', '.join(['np.ndarray'] * len(outputs))}]"
+    return (f"def {name}({typed}) -> {result}:\n"
+            f'    """{doc}"""\n'
+            f"    dtype = np.result_type(np.float64, {arglist})\n"
+            f"{body}"
+            f"    return {returns}\n")
+
+
+_GEOMETRY_DOC = """
+    R_o : pendulum arm length [m];  d : half the distance between the arms [m]
+    r : c.g. depth below the line P'Q' [m];  e : c.g. lateral offset from the XZ_I plane [m]
+    Iy_m, Iz_m, Iyz_m : Iy_B/m, Iz_B/m, Iyz_B/m about the c.g. in F_B [m^2];  g : gravity [m/s^2]
+    Real or complex (complex-step) scalars."""
+
+
+def generated_source(base: LinearModel, arms: LinearModel | None) -> str:
+    """Text of generated.py for the derived models."""
+    lin_args = (R_o, d, r, e, Iy_m, Iz_m, Iyz_m, g)
+    parts = [
+        '"""Equations of motion of the bifilar rig, eq. (3) of the paper: M q\'\' + K q = F w / m.\n\n'
+        "GENERATED by station/model/derive.py (`python -m station.model.derive`); do not edit.\n"
+        "q = [sigma, tau, psi, theta] [rad]; w = [X, Y, M, N] aerodynamic forces [N] along X_B, Y_B and\n"
+        "moments [N m] about Y_B, Z_B; M, K, F per unit aircraft mass m. See derive.py for the geometry.\n"
+        '"""\n'
+        "# GENERATED FILE - DO NOT EDIT. Regenerate with: python -m station.model.derive\n"
+        "from __future__ import annotations\n\nimport numpy as np\n\n"
+        "Scalar = float | complex\n"
+        '"""Arguments may be complex: the estimator takes complex-step derivatives through these."""\n\n'
+        f'SOURCE_HASH = "{source_hash()}"\n'
+        '"""SHA-256 of station/model/derive.py when this file was generated."""\n\n'
+        f"R_SECOND_ORDER = {str(base.dependent['R'])!r}\n"
+        f"PHI_SECOND_ORDER = {str(base.dependent['phi'])!r}\n"
+        '"""Dependent coordinates R [m] and phi [rad] to second order (from the arm constraints)."""\n\n\n',
+        _function_code(
+            "linear_mass_stiffness", lin_args,
+            "Mass matrix M [m^2] and stiffness K [m^2/s^2] of eq. (3), both (4, 4), massless arms.\n"
+            + _GEOMETRY_DOC + "\n    ",
+            [("M", base.mass), ("K", base.stiffness)]),
+        "\n\n",
+        _function_code(
+            "cg_velocity_jacobian", (R_o, r, e),
+            "J_cg (3, 4): c.g. velocity in F_B [m/s] = J_cg q' at first order (V_X, V_Y of eq. (4)).\n"
+            "\n    R_o : arm length [m];  r : c.g. depth below P'Q' [m];  e : c.g. lateral offset [m]\n    ",
+            [("J", base.cg_velocity)]),
+        "\n\n",
+        _function_code(
+            "generalized_force_matrix", (R_o, r, e),
+            "F (4, 4): generalized forces Q = F [X, Y, M, N] of eq. (3)'s right-hand side [m].\n"
+            "\n    R_o : arm length [m];  r : c.g. depth below P'Q' [m];  e : c.g. lateral offset [m]\n    ",
+            [("F", base.forces)]),
+    ]
+    if arms is not None:
+        parts += [
+            "\n\n",
+            _function_code(
+                "arms_mass_stiffness", (*lin_args, arm_mass_ratio),
+                "M, K (4, 4) of eq. (3) with each arm a uniform slender rod of mass arm_mass_ratio * m.\n"
+                + _GEOMETRY_DOC + "\n    arm_mass_ratio : mass of one arm / aircraft mass m [-]\n    ",
+                [("M", arms.mass), ("K", arms.stiffness)]),
+        ]
+    return "".join(parts)
+
+
+def main() -> int:
+    """Derive the base and arms models, write generated.py, print what was found."""
+    start = time.perf_counter()
+    base = derive()
+    arms = derive(ARMS)
+    elapsed = time.perf_counter() - start
+    GENERATED_PATH.write_text(generated_source(base, arms))
+    print(f"derived in {elapsed:.1f} s; wrote {GENERATED_PATH}")
+    print(f"R   = {base.dependent['R']}\nphi = {base.dependent['phi']}")
+    print(f"M = {base.mass.tolist()}\nK = {base.stiffness.tolist()}")
+    print(f"M_arms - M = {(arms.mass - base.mass).applyfunc(sp.factor).tolist()}")
+    print(f"K_arms - K = {(arms.stiffness - base.stiffness).applyfunc(sp.factor).tolist()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

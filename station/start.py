@@ -1,0 +1,163 @@
+"""Start values from the rig file and the data alone: the user never supplies an initial state.
+
+1. Measured rates and specific forces are rotated into F_B by the rig file's nominal IMU orientation.
+2. Mode frequencies come from the spectra (Hann window, zero padding, parabolic peak interpolation):
+   the yaw mode from r_B, the longitudinal-sway and pitch modes (the two peaks of q_B), the lateral
+   sway from Ay_B.
+3. Inverting the mode frequencies of eq. (3) with e = Iyz = 0:
+     yaw:            omega_psi^2 = g d^2 / (R_o Iz/m)
+     lateral sway:   omega_tau^2 = g / R_l
+     sway and pitch: omega_1^2 omega_2^2 = g^2 r / (R_o k),
+                     omega_1^2 + omega_2^2 = g (k + r^2 + r R_o) / (R_o k),   k = Iy/m
+   so r = g S / P - g^2 / (R_o P) - R_o and k = g^2 r / (R_o P) with S, P the sum and product.
+4. The IMU orientation correction from the mean specific force (gravity's direction in F_M).
+5. The initial state and rate biases by linear least squares (outputs are linear in them when the
+   damping is zero), weighted by the channels' resolutions.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import frames
+from .model.variants import G0, INITIAL_STATE, Grid, batch
+from .params import FREE, ParameterSet
+from .rig import Rig
+from .series import ImuSeries
+
+
+def uniform(t: np.ndarray, y: np.ndarray, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Resample (t, y) linearly onto a uniform grid of step dt [s] (default: the median interval)."""
+    dt = float(np.median(np.diff(t))) if dt is None else dt
+    tu = np.arange(t[0], t[-1] + 1e-12, dt)
+    return tu, np.interp(tu, t, y)
+
+
+def spectral_peaks(t: np.ndarray, y: np.ndarray, n_peaks: int = 2, f_min: float = 0.02,
+                   f_max: float | None = None) -> list[tuple[float, float]]:
+    """The strongest spectral peaks of y(t): [(angular frequency [rad/s], power)], strongest first."""
+    tu, yu = uniform(t, y)
+    yu = yu - np.mean(yu)
+    if np.allclose(yu, 0):
+        return []
+    dt = tu[1] - tu[0]
+    n = yu.size
+    nfft = 1 << int(np.ceil(np.log2(n * 16)))
+    spec = np.abs(np.fft.rfft(yu * np.hanning(n), nfft)) ** 2
+    f = np.fft.rfftfreq(nfft, dt)
+    f_max = f_max if f_max is not None else 0.4 / dt
+    ok = (f >= f_min) & (f <= f_max)
+    peaks = []
+    loc = np.where(ok[1:-1] & (spec[1:-1] > spec[:-2]) & (spec[1:-1] >= spec[2:]))[0] + 1
+    for i in loc:
+        a, b, c = np.log(spec[i - 1:i + 2] + 1e-300)
+        off = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
+        peaks.append((2 * np.pi * (f[i] + off * (f[1] - f[0])), spec[i]))
+    peaks.sort(key=lambda p: -p[1])
+    # keep peaks separated by more than the window's main lobe (4 bins of the unpadded record)
+    lobe = 2 * np.pi * 4.0 / (n * dt)
+    kept: list[tuple[float, float]] = []
+    for w, pw in peaks:
+        if all(abs(w - k[0]) > lobe for k in kept):
+            kept.append((w, pw))
+        if len(kept) == n_peaks:
+            break
+    return kept
+
+
+def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
+    """r, Iy_B, Iz_B, R_l start values from the mode frequencies (see the module docstring)."""
+    R_o, d, m = rig.pendulum_length, rig.half_separation, rig.mass
+    c_nom = frames.dcm_from_euler(*np.radians(rig.imu_orientation_deg))
+    y = np.where(np.isfinite(series.y), series.y, 0.0)
+    omega_b = y[:, :3] @ c_nom  # C_MB^T omega_M, row-wise
+    f_b = y[:, 3:] @ c_nom
+    t = series.t
+    out: dict[str, float] = {}
+    yaw = spectral_peaks(t, omega_b[:, 2], 1)
+    w_psi = yaw[0][0] if yaw else np.sqrt(G0 / R_o) * d / R_o * 2
+    out["Iz_B"] = m * G0 * d ** 2 / (R_o * w_psi ** 2)
+    have_acc = np.isfinite(series.y[:, 3:]).any()
+    lat = spectral_peaks(t, f_b[:, 1], 3) if have_acc else []
+    lat = [p for p in lat if abs(p[0] - w_psi) > 0.1 * w_psi]
+    out["R_l"] = G0 / lat[0][0] ** 2 if lat else R_o
+    pitch = spectral_peaks(t, omega_b[:, 1], 2)
+    r, k = 0.2 * R_o, None
+    if len(pitch) == 2 and pitch[1][1] > 1e-4 * pitch[0][1]:
+        w1, w2 = sorted(p[0] for p in pitch)
+        S, P = w1 ** 2 + w2 ** 2, (w1 * w2) ** 2
+        r_try = G0 * S / P - G0 ** 2 / (R_o * P) - R_o
+        if 0 < r_try < 3 * R_o:
+            r, k = r_try, G0 ** 2 * r_try / (R_o * P)
+    if k is None and pitch:
+        # one mode seen: take it as the pitch mode of the double pendulum with r = 0.2 R_o
+        w2_ = pitch[0][0] ** 2
+        # omega^4 R_o^2 k - omega^2 g R_o (k + r^2 + r R_o) + g^2 R_o r = 0, linear in k
+        den = w2_ ** 2 * R_o ** 2 - w2_ * G0 * R_o
+        k = (w2_ * G0 * R_o * (r ** 2 + r * R_o) - G0 ** 2 * R_o * r) / den if den != 0 else None
+        if k is not None and k <= 0:
+            k = None
+    out["r"] = r
+    out["Iy_B"] = m * (k if k is not None else 0.6 * out["Iz_B"] / m)
+    return out
+
+
+def orientation_from_gravity(rig: Rig, series: ImuSeries) -> dict[str, float]:
+    """rho_x_M, rho_y_M correcting the nominal orientation so that gravity points as measured."""
+    acc = series.y[:, 3:]
+    if not np.isfinite(acc).all(axis=0).all():
+        return {}
+    c_nom = frames.dcm_from_euler(*np.radians(rig.imu_orientation_deg))
+    u = c_nom @ np.array([0.0, 0.0, -G0])
+    mvec = np.mean(acc, axis=0)
+    mvec = mvec / np.linalg.norm(mvec) * G0
+    rho = -np.cross(u, mvec) / G0 ** 2
+    return {"rho_x_M": float(rho[0]), "rho_y_M": float(rho[1]), "rho_z_M": float(rho[2])}
+
+
+def initial_state_lsq(model, params: ParameterSet, series: ImuSeries, rig: Rig,
+                      grid: Grid | None = None) -> dict[str, float]:
+    """Initial state and free rate biases by weighted linear least squares, damping set to zero."""
+    names = [n for n in INITIAL_STATE]
+    vals = params.values()
+    for n in ("dX", "dY", "dN", "dM", "cX", "cY", "cN", "cM"):
+        vals[n] = 0.0
+    base = {k: np.full(len(names) + 1, v) for k, v in vals.items()}
+    for n in names:
+        base[n] = np.zeros(len(names) + 1)
+    for i, n in enumerate(names):
+        base[n][i + 1] = 1.0
+    t = series.t
+    y = np.real(model.outputs(batch(base), t, rig, grid))
+    y0 = y[0]
+    cols = [(y[i + 1] - y0) for i in range(len(names))]
+    bias_names = [f"bias_{c}" for c in ("p", "q", "r")
+                  if f"bias_{c}" in params and params[f"bias_{c}"].status == FREE]
+    for bn in bias_names:
+        col = np.zeros_like(y0)
+        col[:, ("bias_p", "bias_q", "bias_r").index(bn)] = 1.0
+        cols.append(col)
+    w = 1.0 / np.asarray(rig.resolution)
+    mask = np.isfinite(series.y)
+    meas = np.where(mask, series.y, 0.0)
+    # acceleration channels: compare dynamic parts only (their DC holds gravity and excluded biases)
+    rhs = meas - y0
+    for c in range(3, 6):
+        if mask[:, c].any():
+            rhs[:, c] -= np.mean(rhs[mask[:, c], c])
+            for col in cols:
+                col[:, c] -= np.mean(col[mask[:, c], c])
+    Amat = np.stack([(col * w * mask).ravel() for col in cols], -1)
+    b = (rhs * w * mask).ravel()
+    sol, *_ = np.linalg.lstsq(Amat, b, rcond=1e-10)
+    return dict(zip(names + bias_names, map(float, sol)))
+
+
+def start_parameters(model, rig: Rig, series: ImuSeries, grid: Grid | None = None,
+                     params: ParameterSet | None = None) -> ParameterSet:
+    """The full start parameter set of `model` for this swing, from the rig file and the data."""
+    base = params if params is not None else model.default_parameters(rig)
+    start = inertia_from_frequencies(rig, series)
+    start.update(orientation_from_gravity(rig, series))
+    start = {k: v for k, v in start.items() if k in base and base[k].status == FREE}
+    ps = base.with_values(start)
+    return ps.with_values(initial_state_lsq(model, ps, series, rig, grid))
