@@ -56,7 +56,7 @@ class SimOptions:
         parts = urllib.parse.urlsplit(url)
         usage = "expected sim://<preset>?speed=..&seed=..&seconds=..&rate=..&bad_checksum=..&drop=..&garbage=..&disconnect_after=.."
         if parts.scheme.lower() != "sim" or not parts.netloc:
-            raise SerialException(f"{url}: {usage}")
+            raise SerialException(f"not a sim:// URL, {usage}")
         kw: dict = {"preset": parts.netloc}
         for name, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
             value = values[-1]
@@ -77,11 +77,11 @@ class SimOptions:
                     kw[name] = float(value)
                     ok = kw[name] >= 0
                 else:
-                    raise SerialException(f"{url}: unknown option {name!r}; {usage}")
+                    raise SerialException(f"unknown option {name!r}, {usage}")
             except ValueError:
                 ok = False
             if not ok:
-                raise SerialException(f"{url}: option {name} out of range or not a number, found {value!r}")
+                raise SerialException(f"option {name} out of range or not a number, found {value!r}")
         return cls(**kw)
 
 
@@ -171,18 +171,18 @@ def build_device(options: SimOptions, rig, series) -> SimDevice:
                      options.disconnect_after, faults)
 
 
-def _swing(options: SimOptions, url: str):
+def _swing(options: SimOptions):
     source = SWING_SOURCE
     if source is None:
         try:
             from station.simulate import simulate_preset as source
         except ImportError as e:
-            raise SerialException(f"{url}: no swing to play: station.simulate.simulate_preset is not "
+            raise SerialException(f"no swing to play: station.simulate.simulate_preset is not "
                                   f"available ({e})") from e
     try:
         return source(options.preset, options.seconds, options.seed)
     except Exception as e:  # noqa: BLE001 - any failure to simulate is a port that cannot open
-        raise SerialException(f"{url}: cannot simulate preset {options.preset!r}: {e}") from e
+        raise SerialException(f"cannot simulate preset {options.preset!r}: {e}") from e
 
 
 class Serial(SerialBase):
@@ -212,7 +212,7 @@ class Serial(SerialBase):
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
         self.options = SimOptions.from_url(self._port)
-        rig, series = _swing(self.options, self._port)
+        rig, series = _swing(self.options)
         self.device = build_device(self.options, rig, series)
         self._pos = 0
         self._wake.clear()
@@ -234,7 +234,7 @@ class Serial(SerialBase):
 
     def _check_connected(self, tau: float) -> None:
         if self.device.gone(tau) and self._pos >= len(self.device.stream):
-            raise SerialException(f"{self._port}: device disconnected (unplugged after "
+            raise SerialException(f"device disconnected (unplugged after "
                                   f"{self.device.gone_at:g} s of device time)")
 
     @property

@@ -13,6 +13,7 @@ Rows that hold no sample are dropped, not reported:
     the rows at the end of the file whose t does not continue the time axis (t not a number, or not
     after the last sample's t), provided an empty row separates them from the samples, or their t
     is 0.0 after a positive t.
+A channel column that is blank in every sample is taken as not measured (the channel is NaN).
 Any other unusable field is a DataError naming the file, the line and the column.
 """
 from __future__ import annotations
@@ -78,18 +79,22 @@ def _default_unit(channel: str) -> str:
     return next(iter(UNITS[channel]))
 
 
-def _numbers(fields: np.ndarray) -> np.ndarray:
-    """Floats of an array of strings; NaN where a field is not a number."""
+def _column(fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Floats of one column's fields (NaN where a field is not a number) and where fields are blank."""
     try:
-        return fields.astype(float)
+        # the fast path: float() rejects blank fields, so a column that converts holds none
+        return np.fromiter(map(float, fields), float, len(fields)), np.zeros(len(fields), bool)
     except ValueError:
-        out = np.empty(fields.size)
-        for i, s in enumerate(fields):
-            try:
-                out[i] = float(s)
-            except ValueError:
-                out[i] = np.nan
-        return out
+        pass
+    text = np.array(fields, dtype=str)
+    blank = np.strings.strip(text) == ""
+    values = np.empty(len(fields))
+    for i, field_ in enumerate(fields):
+        try:
+            values[i] = float(field_)
+        except ValueError:
+            values[i] = np.nan
+    return values, blank
 
 
 def _summary_start(t: np.ndarray, separated: np.ndarray) -> int:
@@ -162,7 +167,7 @@ def import_csv(path: str | Path, rig: Rig, maps: Mapping[str, tuple[str, str | N
     if not rows:
         raise DataError(f"{where}: header only, no data rows")
     labels = {c: names[i] for c, i in columns.items()}
-    return _series(np.array(rows, dtype=str), np.array(lines), labels, units, rig, where)
+    return _series(list(zip(*rows)), np.array(lines), labels, units, rig, where)
 
 
 def _resolve_columns(names: list[str], maps: ColumnMap, where: str
@@ -194,31 +199,33 @@ def _resolve_columns(names: list[str], maps: ColumnMap, where: str
     return columns, units
 
 
-def _series(fields: np.ndarray, lines: np.ndarray, labels: dict[str, str], units: dict[str, str],
-            rig: Rig, where: str) -> ImuSeries:
-    """Check and convert the mapped fields (columns: t, then the channels in `labels` order)."""
+def _series(fields: list[tuple[str, ...]], lines: np.ndarray, labels: dict[str, str],
+            units: dict[str, str], rig: Rig, where: str) -> ImuSeries:
+    """Check and convert the mapped columns' fields (t, then the channels in `labels` order)."""
     names = list(labels)
-    blank = np.strings.strip(fields) == ""
-    empty = blank[:, 1:].all(axis=1)
+    converted = [_column(col) for col in fields]
+    values = np.column_stack([v for v, _ in converted])
+    empty = np.logical_and.reduce([b for _, b in converted[1:]])
     kept = np.flatnonzero(~empty)
     if kept.size == 0:
         raise DataError(f"{where}: no data rows (every row has its channel fields empty)")
     separated = np.diff(kept, prepend=-1) > 1
-    t_raw = _numbers(fields[kept, 0])
-    start = _summary_start(t_raw, separated)
+    start = _summary_start(values[kept, 0], separated)
     dropped_empty = lines[empty].tolist()
     dropped_summary = lines[kept[start:]].tolist()
     rows = kept[:start]
-    fields, lines = fields[rows], lines[rows]
+    values, lines = values[rows], lines[rows]
+    # a channel column left blank in every sample was not measured: the channel is absent
+    cols = [0] + [j for j in range(1, len(names)) if not converted[j][1][rows].all()]
+    blank_columns = [labels[names[j]] for j in range(len(names)) if j not in cols]
+    names, fields, values = [names[j] for j in cols], [fields[j] for j in cols], values[:, cols]
+    labels = {n: labels[n] for n in names}
+    units = {n: units[n] for n in names}
 
-    values = np.empty((rows.size, len(names)))
-    values[:, 0] = t_raw[:start]
-    for j in range(1, len(names)):
-        values[:, j] = _numbers(fields[:, j])
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = np.argwhere(bad)[0]  # the first bad field in file order
-        text = fields[i, j].strip()
+        text = fields[j][rows[i]].strip()
         found = f'"{text}"' if text else "an empty field"
         raise DataError(f"{where}: line {lines[i]}, column {labels[names[j]]} ({names[j]}): "
                         f"expected {'a time' if j == 0 else 'a number'}, found {found}")
@@ -252,6 +259,7 @@ def _series(fields: np.ndarray, lines: np.ndarray, labels: dict[str, str], units
         "filter_delay": rig.filter_delay,
         "dropped_empty_lines": dropped_empty,
         "dropped_summary_lines": dropped_summary,
+        "blank_columns": blank_columns,
     }
     return ImuSeries(t_acq - rig.filter_delay, y, t_acq, meta)
 

@@ -321,9 +321,12 @@ def _read_raw(path: str | Path) -> _Raw:
                 if isinstance(record, Message):
                     raw.messages.append(record)
                 elif isinstance(record, Channel):
-                    raw.channels.append(record)
+                    # the summary repeats the channels and schemas: keep each id once
+                    if all(c.id != record.id for c in raw.channels):
+                        raw.channels.append(record)
                 elif isinstance(record, Schema):
-                    raw.schemas.append(record)
+                    if all(s.id != record.id for s in raw.schemas):
+                        raw.schemas.append(record)
                 elif isinstance(record, Metadata):
                     raw.metadata.append(record)
                 elif isinstance(record, Attachment):

@@ -119,8 +119,8 @@ class _Checker:
         return table
 
     def number(self, table: dict, where: str, key: str, unit: str, what: str,
-               check: tuple[str, Callable[[float], bool]], default: Any = ..., label: str = "") -> Any:
-        name = f"[{where}] {key}{label}"
+               check: tuple[str, Callable[[float], bool]], default: Any = ...) -> Any:
+        name = f"[{where}] {key}"
         if key not in table:
             if default is ...:
                 raise self.fail(f"{name} is missing (expected {what} [{unit}])")

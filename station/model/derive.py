@@ -354,7 +354,7 @@ def _function_code(name: str, args: Sequence[sp.Symbol], doc: str, outputs: Sequ
     body = "".join(_matrix_code(out, mat, args) for out, mat in outputs)
     returns = ", ".join(out for out, _ in outputs)
     result = "np.ndarray" if len(outputs) == 1 else f"tuple[{', '.join(['np.ndarray'] * len(outputs))}]"
-    return (f"def {name}({typed}) -> {result}:\n"
+    return (f"def {name}(\n    {typed},\n) -> {result}:\n"
             f'    """{doc}"""\n'
             f"    dtype = np.result_type(np.float64, {arglist})\n"
             f"{body}"

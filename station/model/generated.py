@@ -12,7 +12,7 @@ import numpy as np
 Scalar = float | complex
 """Arguments may be complex: the estimator takes complex-step derivatives through these."""
 
-SOURCE_HASH = "376f310b902838090ffb48066c5cf67fd287088dcbc8c933d326253aceda2af5"
+SOURCE_HASH = "96adfa984d44427597f0a6f791ea04d885bf9038d9f978ee2c888e6ce7709c30"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'
@@ -20,7 +20,9 @@ PHI_SECOND_ORDER = 'psi*sigma'
 """Dependent coordinates R [m] and phi [rad] to second order (from the arm constraints)."""
 
 
-def linear_mass_stiffness(R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Scalar, Iz_m: Scalar, Iyz_m: Scalar, g: Scalar) -> tuple[np.ndarray, np.ndarray]:
+def linear_mass_stiffness(
+    R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Scalar, Iz_m: Scalar, Iyz_m: Scalar, g: Scalar,
+) -> tuple[np.ndarray, np.ndarray]:
     """Mass matrix M [m^2] and stiffness K [m^2/s^2] of eq. (3), both (4, 4), massless arms.
 
     R_o : pendulum arm length [m];  d : half the distance between the arms [m]
@@ -44,7 +46,9 @@ def linear_mass_stiffness(R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Sc
     return M, K
 
 
-def cg_velocity_jacobian(R_o: Scalar, r: Scalar, e: Scalar) -> np.ndarray:
+def cg_velocity_jacobian(
+    R_o: Scalar, r: Scalar, e: Scalar,
+) -> np.ndarray:
     """J_cg (3, 4): c.g. velocity in F_B [m/s] = J_cg q' at first order (V_X, V_Y of eq. (4)).
 
     R_o : arm length [m];  r : c.g. depth below P'Q' [m];  e : c.g. lateral offset [m]
@@ -58,7 +62,9 @@ def cg_velocity_jacobian(R_o: Scalar, r: Scalar, e: Scalar) -> np.ndarray:
     return J
 
 
-def generalized_force_matrix(R_o: Scalar, r: Scalar, e: Scalar) -> np.ndarray:
+def generalized_force_matrix(
+    R_o: Scalar, r: Scalar, e: Scalar,
+) -> np.ndarray:
     """F (4, 4): generalized forces Q = F [X, Y, M, N] of eq. (3)'s right-hand side [m].
 
     R_o : arm length [m];  r : c.g. depth below P'Q' [m];  e : c.g. lateral offset [m]
@@ -73,7 +79,9 @@ def generalized_force_matrix(R_o: Scalar, r: Scalar, e: Scalar) -> np.ndarray:
     return F
 
 
-def arms_mass_stiffness(R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Scalar, Iz_m: Scalar, Iyz_m: Scalar, g: Scalar, arm_mass_ratio: Scalar) -> tuple[np.ndarray, np.ndarray]:
+def arms_mass_stiffness(
+    R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Scalar, Iz_m: Scalar, Iyz_m: Scalar, g: Scalar, arm_mass_ratio: Scalar,
+) -> tuple[np.ndarray, np.ndarray]:
     """M, K (4, 4) of eq. (3) with each arm a uniform slender rod of mass arm_mass_ratio * m.
 
     R_o : pendulum arm length [m];  d : half the distance between the arms [m]

@@ -46,14 +46,17 @@ class Grid:
     n_steps: int
 
     @classmethod
-    def for_times(cls, t: np.ndarray, max_step: float = 0.05) -> "Grid":
-        """A grid covering t whose step is the median sample interval, at most max_step [s].
+    def for_times(cls, t: np.ndarray, max_step: float = 0.0125) -> "Grid":
+        """A grid covering t whose step divides the median sample interval and is at most max_step [s].
 
-        Uniformly sampled data then fall on the grid nodes exactly; other samples are reached by
-        cubic Hermite interpolation of the state (error ~ (omega h)^4 / 384).
+        Uniformly sampled data then fall on grid nodes exactly; other samples are reached by cubic
+        Hermite interpolation of the state (error ~ (omega h)^4 / 384). The ETD2 error falls as h^2:
+        at 20 samples/s and h = 0.05 s it reaches 8 % of the q resolution on the Beaver swing, a
+        coherent model error that biases the estimates by about 2 sigma; at h = 0.0125 s, 0.5 %.
         """
         dt = np.diff(t)
-        h = float(min(np.median(dt), max_step)) if dt.size else max_step
+        med = float(np.median(dt)) if dt.size else max_step
+        h = med / max(1, int(np.ceil(med / max_step - 1e-9)))
         n = int(np.ceil((t[-1] - t[0]) / h - 1e-9)) + 1
         return cls(float(t[0]), h, max(n, 1))
 

@@ -1,0 +1,123 @@
+"""The transport: opens the port and runs a thread feeding its bytes to a decoder.
+
+Decoders (`LineDecoder`, `MavlinkDecoder`) know nothing of ports; this module knows nothing of
+protocols (pyserial's `threaded.ReaderThread` / `Packetizer` split).
+"""
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from collections.abc import Callable
+
+import serial
+
+import drivers  # noqa: F401 - registers sim:// with pyserial
+from drivers.sample import ImuSample
+from station.errors import DeviceError
+
+READ_SIZE = 4096  # [bytes] most read in one call when more is waiting
+
+
+def _reason(e: BaseException) -> str:
+    """The cause of a port error in a few words ("No such file or directory")."""
+    errno = getattr(e, "errno", None)
+    return os.strerror(errno) if isinstance(errno, int) and errno > 0 else (str(e) or type(e).__name__)
+
+
+def open_port(url_or_device: str, baud: int = 115200, timeout: float = 0.1) -> serial.Serial:
+    """The open port for a device path (/dev/ttyUSB0, COM3) or pyserial URL (sim://beaver).
+
+    baud : line speed [bit/s]
+    timeout : longest a read waits for data [s]
+    Raises DeviceError "cannot open <port>: <reason>".
+    """
+    try:
+        return serial.serial_for_url(url_or_device, baudrate=baud, timeout=timeout)
+    except (serial.SerialException, OSError, ValueError) as e:
+        raise DeviceError(f"cannot open {url_or_device}: {_reason(e)}") from e
+
+
+def make_decoder(kind: str, filter_delay: float):
+    """A fresh decoder for kind 'line' (station line protocol) or 'mavlink'; filter_delay [s]."""
+    if kind == "line":
+        from drivers.lineproto import LineDecoder
+        return LineDecoder(filter_delay)
+    if kind == "mavlink":
+        from drivers.mavlink import MavlinkDecoder
+        return MavlinkDecoder(filter_delay)
+    raise ValueError(f"make_decoder: kind must be 'line' or 'mavlink', found {kind!r}")
+
+
+class Reader(threading.Thread):
+    """A thread that reads a port, feeds a decoder and hands on every sample.
+
+    port : an open port (`open_port`); the Reader does not close it
+    decoder : anything with feed(bytes) -> list[ImuSample]
+    samples : queue the samples are put on (a new queue.Queue if neither it nor on_sample is given)
+    on_sample : called with each sample, in this thread
+    send_first : bytes written to the port before reading (MAVLink's stream request)
+
+    When the port fails (unplugged), `error` is set to DeviceError "port <port> vanished: <reason>"
+    and the thread ends; `stop()` ends it cleanly and waits for it.
+    """
+
+    def __init__(self, port: serial.SerialBase, decoder, *,
+                 samples: queue.Queue | None = None,
+                 on_sample: Callable[[ImuSample], None] | None = None,
+                 send_first: bytes = b"") -> None:
+        super().__init__(name=f"Reader({port.port})", daemon=True)
+        self.port = port
+        self.decoder = decoder
+        self.samples = samples if samples is not None or on_sample is not None else queue.Queue()
+        self.on_sample = on_sample
+        self.send_first = send_first
+        self.error: BaseException | None = None
+        self._stopping = threading.Event()
+
+    def run(self) -> None:
+        if self.send_first and self._port_call(self.port.write, self.send_first) is None:
+            return
+        while not self._stopping.is_set():
+            data = self._port_call(lambda: self.port.read(min(max(self.port.in_waiting, 1), READ_SIZE)))
+            if data is None:
+                return
+            try:
+                for sample in self.decoder.feed(data):
+                    if self.samples is not None:
+                        self.samples.put(sample)
+                    if self.on_sample is not None:
+                        self.on_sample(sample)
+            except BaseException as e:  # noqa: BLE001 - a failing callback must not end silently
+                self.error = e
+                return
+
+    def _port_call(self, call, *args):
+        """call(*args)'s result, or None (with `error` set unless stopping) if the port failed."""
+        try:
+            return call(*args)
+        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+            # pyserial raises TypeError/AttributeError when the port is closed under a blocked read
+            if not self._stopping.is_set():
+                self.error = DeviceError(f"port {self.port.port} vanished: {_reason(e)}")
+                self.error.__cause__ = e
+            return None
+
+    def stop(self, timeout: float | None = 5.0) -> None:
+        """End the thread and wait for it (at most timeout [s])."""
+        self._stopping.set()
+        cancel = getattr(self.port, "cancel_read", None)
+        if cancel is not None and self.port.is_open:
+            try:
+                cancel()
+            except (serial.SerialException, OSError):
+                pass
+        if self.is_alive():
+            self.join(timeout)
+
+    def __enter__(self) -> "Reader":
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

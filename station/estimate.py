@@ -1,0 +1,293 @@
+"""Maximum-likelihood output-error estimation (modified Gauss-Newton, SVD pseudo-inverse, CRLB).
+
+For measurements y_m(t_i) = y(t_i; p) + v_i, eq. (7), with v white, Gaussian and of unknown diagonal
+covariance R, the negative log-likelihood minimised over p and R is, up to a constant,
+
+    J(p) = 1/2 sum_j N_j ln R_j(p),     R_j(p) = (1/N_j) sum_i (y_m,ij - y_ij(p))^2
+
+(channel j with N_j present samples). Each iteration holds R at its current estimate and takes a
+Gauss-Newton step on the weighted least-squares cost (the relaxation method of Maine & Iliff, used
+by NASA's SIDPAC):
+
+    information   Mi = sum_j (1/R_j) S_j^T S_j           (S_j = dy_j/dp, sensitivities)
+    gradient      g  = sum_j (1/R_j) S_j^T v_j
+    step          dp = Mi^+ g                             (SVD pseudo-inverse)
+
+"Modified": the step is halved until J decreases. Mi is first normalised by its diagonal; singular
+values below `svd_threshold` times the largest are dropped, and the dropped parameter combinations
+are reported by name. The Cramer-Rao bounds are the diagonal of Mi^+ at the optimum; the bounds
+corrected for coloured residuals follow Morelli & Klein (SIDPAC's m_colores):
+
+    Cov_c = Mi^+ [ sum_j (1/R_j^2) S_j^T T(rho_j) S_j ] Mi^+
+
+with T(rho_j) the Toeplitz matrix of channel j's residual autocorrelation.
+
+Sensitivities are exact: the model is evaluated once per iteration for a batch of 1 + n complex
+parameter vectors, the k-th perturbed by i*h along parameter k (complex-step differentiation,
+S_k = Im y / h, h = 1e-30 x scale), so there is no subtractive error and no step-size choice.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DataError, FitError
+from .fitresult import FitResult, Iteration, LabelledMatrix
+from .model.variants import Grid, batch, get_variant
+from .params import EXCLUDED, FREE, ParameterSet
+from .rig import Rig
+from .series import CHANNELS, ImuSeries
+
+CS_STEP = 1e-30
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Estimator settings.
+
+    max_iterations : Gauss-Newton iterations at most
+    cost_tol : converged when the cost changes by less than cost_tol per sample [nats]...
+    step_tol : ...and no parameter moves by more than step_tol of its sigma,
+    grad_tol : or the Newton decrement g^T Mi^+ g falls below grad_tol
+    svd_threshold : singular values of the normalised information matrix below this fraction of the
+                    largest are dropped from the pseudo-inverse
+    correlation_warning : correlated pairs above this |rho| are reported
+    """
+
+    max_iterations: int = 40
+    cost_tol: float = 1e-9
+    step_tol: float = 1e-3
+    grad_tol: float = 1e-8
+    svd_threshold: float = 1e-10
+    correlation_warning: float = 0.95
+    max_halvings: int = 12
+
+
+MIN_SAMPLES = 20
+
+
+def check_series(series: ImuSeries) -> None:
+    """Reject data the estimator cannot use, with one clear line."""
+    if len(series) < MIN_SAMPLES:
+        raise DataError(f"too short a record: {len(series)} samples (at least {MIN_SAMPLES} needed)")
+    if not series.present:
+        raise DataError("no channel holds any finite sample")
+    if not np.all(np.diff(series.t) > 0):
+        i = int(np.argmin(np.diff(series.t)))
+        raise DataError(f"time goes backwards at sample {i + 1}: {series.t[i]:.6f} s then {series.t[i + 1]:.6f} s")
+
+
+class _Problem:
+    """One swing's data, mask, grid and model, evaluated for free-parameter vectors."""
+
+    def __init__(self, model, series: ImuSeries, rig: Rig):
+        self.model = model
+        self.rig = rig
+        self.t = series.t
+        self.y = series.y
+        self.mask = np.isfinite(series.y)
+        self.ym = np.where(self.mask, series.y, 0.0)
+        self.n_ch = self.mask.sum(axis=0)
+        self.grid = Grid.for_times(series.t)
+
+    def outputs(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        return self.model.outputs(values, self.t, self.rig, self.grid)
+
+    def evaluate(self, ps: ParameterSet, free: list[str], sens: bool = True):
+        """Model outputs y (N,6) and, if sens, sensitivities S (n, N, 6) for the free parameters."""
+        vals = ps.values()
+        nb = 1 + (len(free) if sens else 0)
+        v = {k: np.full(nb, x, dtype=np.complex128) for k, x in vals.items()}
+        if sens:
+            for k, name in enumerate(free):
+                v[name][k + 1] += 1j * CS_STEP * max(1.0, abs(vals[name]))
+        y = self.outputs(batch(v))
+        if not np.all(np.isfinite(y)):
+            raise FitError("the model's response became non-finite: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)")
+        y0 = np.real(y[0])
+        if not sens:
+            return y0, None
+        scale = np.array([CS_STEP * max(1.0, abs(vals[n])) for n in free])
+        S = np.imag(y[1:]) / scale[:, None, None]
+        return y0, S
+
+    def residuals(self, y0: np.ndarray) -> np.ndarray:
+        return np.where(self.mask, self.ym - y0, 0.0)
+
+    def noise_var(self, v: np.ndarray) -> np.ndarray:
+        """ML estimate of each channel's noise variance (NaN for absent channels)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.n_ch > 0, (v ** 2).sum(axis=0) / np.maximum(self.n_ch, 1), np.nan)
+
+    def cost(self, v: np.ndarray) -> float:
+        R = self.noise_var(v)
+        ok = self.n_ch > 0
+        return float(0.5 * np.sum(self.n_ch[ok] * np.log(np.maximum(R[ok], 1e-300))))
+
+
+def _info(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray):
+    """Information matrix and gradient for sensitivities S (n,N,6), residuals v (N,6), variances R (6,)."""
+    ok = np.isfinite(R)
+    Wt = np.where(ok, 1.0 / np.where(ok, R, 1.0), 0.0)
+    Sm = S * mask[None]
+    Mi = np.einsum("anj,bnj,j->ab", Sm, Sm, Wt)
+    g = np.einsum("anj,nj,j->a", Sm, v, Wt)
+    return Mi, g
+
+
+def _pinv(Mi: np.ndarray, threshold: float, names: list[str]):
+    """SVD pseudo-inverse of the diagonal-normalised information matrix; the dropped directions."""
+    d = np.sqrt(np.diag(Mi))
+    Mn = Mi / np.outer(d, d)
+    U, s, Vt = np.linalg.svd(Mn)
+    keep = s > threshold * s[0]
+    inv = (Vt[keep].T / s[keep]) @ U[:, keep].T
+    dropped = []
+    for k in np.where(~keep)[0]:
+        vec = Vt[k]
+        top = np.argsort(-np.abs(vec))[:3]
+        combo = " ".join(f"{vec[i]:+.2f}*{names[i]}" for i in top if abs(vec[i]) > 0.05)
+        dropped.append(f"{combo} (singular value {s[k] / s[0]:.1e} of the largest)")
+    return inv / np.outer(d, d), dropped
+
+
+def _coloured_correction(S, v, R, mask, cov):
+    """Covariance corrected for coloured residuals (Morelli & Klein), via FFT convolutions."""
+    n = S.shape[0]
+    mid = np.zeros((n, n))
+    N = v.shape[0]
+    nfft = 1 << int(np.ceil(np.log2(2 * N)))
+    for j in range(v.shape[1]):
+        if not np.isfinite(R[j]) or mask[:, j].sum() < 2:
+            continue
+        vj = v[:, j] * mask[:, j]
+        fv = np.fft.rfft(vj, nfft)
+        acf = np.fft.irfft(np.abs(fv) ** 2, nfft)[:N] / mask[:, j].sum()
+        # symmetric two-sided kernel rho(k), k = -(N-1)..N-1, applied to each sensitivity column
+        kern = np.concatenate([acf[::-1], acf[1:]])
+        Sj = S[:, :, j] * mask[None, :, j]
+        fk = np.fft.rfft(kern, 2 * nfft)
+        fS = np.fft.rfft(Sj, 2 * nfft, axis=1)
+        TS = np.fft.irfft(fS * fk[None], 2 * nfft, axis=1)[:, N - 1:2 * N - 1]
+        mid += (Sj @ TS.T) / R[j] ** 2
+    mid = 0.5 * (mid + mid.T)
+    return cov @ mid @ cov
+
+
+def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,
+        options: FitOptions | None = None, progress=None) -> FitResult:
+    """Estimate the model's free parameters from one swing; returns a FitResult (inputs unchanged).
+
+    series : the swing's samples (t [s], y in F_M [rad/s, m/s^2], NaN for absent channels)
+    rig : the rig file's content
+    model : a registered model variant name
+    params : start values and statuses; default: station.start.start_parameters from rig and data
+    progress : optional callable(Iteration) called after each iteration
+    """
+    from .start import start_parameters
+
+    opts = options or FitOptions()
+    check_series(series)
+    mdl = get_variant(model)
+    prob = _Problem(mdl, series, rig)
+    ps = params if params is not None else start_parameters(mdl, rig, series, prob.grid)
+    warnings: list[str] = []
+
+    free = ps.free_names()
+    y0, S = prob.evaluate(ps, free)
+    # parameters that do not affect the outputs leave the fit, by name
+    influence = np.sqrt((S ** 2 * prob.mask[None]).sum(axis=(1, 2)))
+    none = [n for n, s in zip(free, influence) if not np.isfinite(s) or s == 0.0]
+    if none:
+        warnings.append("parameters that do not affect the outputs (excluded): " + ", ".join(none))
+        for n in none:
+            ps = ps.with_status(n, EXCLUDED, "does not affect the measured outputs")
+        keep = [i for i, n in enumerate(free) if n not in none]
+        free = [free[i] for i in keep]
+        S = S[keep]
+    if not free:
+        raise FitError("no free parameter affects the measured outputs")
+
+    v = prob.residuals(y0)
+    J = prob.cost(v)
+    history = [Iteration(J, float("nan"), {n: ps[n].value for n in free})]
+    converged, reason = False, "maximum iterations reached"
+    N_total = float(prob.n_ch.sum())
+    it = 0
+    for it in range(1, opts.max_iterations + 1):
+        R = prob.noise_var(v)
+        Mi, g = _info(S, v, R, prob.mask)
+        Minv, _ = _pinv(Mi, opts.svd_threshold, free)
+        dp = Minv @ g
+        decrement = float(g @ dp)
+        sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
+        p_old = np.array([ps[n].value for n in free])
+        lo = np.array([ps[n].bounds[0] for n in free])
+        hi = np.array([ps[n].bounds[1] for n in free])
+        alpha, accepted = 1.0, False
+        for _ in range(opts.max_halvings):
+            p_new = np.clip(p_old + alpha * dp, lo, hi)
+            trial = ps.with_values(dict(zip(free, p_new)))
+            try:
+                y_try, _ = prob.evaluate(trial, free, sens=False)
+            except FitError:
+                alpha *= 0.5
+                continue
+            v_try = prob.residuals(y_try)
+            J_try = prob.cost(v_try)
+            if np.isfinite(J_try) and J_try <= J + 1e-12 * abs(J):
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            if decrement < 1e3 * opts.grad_tol * max(1.0, N_total) ** 0:
+                converged, reason = True, "no further decrease of the cost (at the optimum)"
+            else:
+                reason = "the line search found no decrease of the cost: the fit diverged"
+            break
+        step = float(np.max(np.abs(p_new - p_old) / sig))
+        dJ = J - J_try
+        ps, J, v = trial, J_try, v_try
+        history.append(Iteration(J, step, {n: ps[n].value for n in free}))
+        if progress is not None:
+            progress(history[-1])
+        if (dJ < opts.cost_tol * N_total and step < opts.step_tol) or decrement < opts.grad_tol:
+            converged, reason = True, "cost change, parameter step and gradient below tolerance"
+            y0, S = prob.evaluate(ps, free)
+            break
+        y0, S = prob.evaluate(ps, free)
+        v = prob.residuals(y0)
+    else:
+        y0, S = prob.evaluate(ps, free)
+
+    v = prob.residuals(y0)
+    R = prob.noise_var(v)
+    Mi, _ = _info(S, v, R, prob.mask)
+    cov, dropped = _pinv(Mi, opts.svd_threshold, free)
+    cov_c = _coloured_correction(S, v, R, prob.mask, cov)
+    sigma = dict(zip(free, np.sqrt(np.maximum(np.diag(cov), 0.0))))
+    sigma_c = dict(zip(free, np.sqrt(np.maximum(np.diag(cov_c), 0.0))))
+    dsd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    corr = cov / np.outer(dsd, dsd)
+    names = tuple(free)
+    pairs = [(names[a], names[b], corr[a, b]) for a in range(len(names)) for b in range(a + 1, len(names))
+             if abs(corr[a, b]) > opts.correlation_warning]
+    if pairs:
+        warnings.append("correlated pairs (|rho| > %.2f): " % opts.correlation_warning
+                        + ", ".join(f"{a}~{b} ({c:+.3f})" for a, b, c in pairs))
+    if dropped:
+        warnings.append("combinations not identifiable from these data (dropped): " + "; ".join(dropped))
+    if not converged:
+        warnings.append(f"not converged: {reason}")
+    resid = np.where(prob.mask, v, np.nan)
+    rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")
+           for j, c in enumerate(CHANNELS)}
+    noise = {c: float(np.sqrt(R[j])) if np.isfinite(R[j]) else float("nan") for j, c in enumerate(CHANNELS)}
+    return FitResult(
+        model=model, converged=converged, reason=reason, iterations=len(history) - 1, params=ps,
+        sigma=sigma, sigma_corrected=sigma_c, covariance=LabelledMatrix(names, cov),
+        correlation=LabelledMatrix(names, corr), history=history, t=series.t.copy(),
+        y_meas=series.y.copy(), y_model=np.where(prob.mask, y0, np.nan), residuals=resid,
+        noise_std=noise, residual_rms=rms, dropped=dropped, warnings=warnings)
