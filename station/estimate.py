@@ -13,7 +13,10 @@ by NASA's SIDPAC):
     gradient      g  = sum_j (1/R_j) S_j^T v_j
     step          dp = Mi^+ g                             (SVD pseudo-inverse)
 
-"Modified": the step is halved until J decreases. Mi is first normalised by its diagonal; singular
+"Modified": where the full step does not decrease J, the half step is tried, then Levenberg-Marquardt
+steps (Mi_n + lambda I)^-1 g_n for increasing lambda, which damp the weakly identified directions
+that a plain Gauss-Newton step overshoots on ill-conditioned data (gyro-only logs of a yaw swing,
+where most parameters are barely identifiable). Mi is first normalised by its diagonal; singular
 values below `svd_threshold` times the largest are dropped, and the dropped parameter combinations
 are reported by name. The Cramer-Rao bounds are the diagonal of Mi^+ at the optimum; the bounds
 corrected for coloured residuals follow Morelli & Klein (SIDPAC's m_colores):
@@ -47,21 +50,24 @@ class FitOptions:
     """Estimator settings.
 
     max_iterations : Gauss-Newton iterations at most
-    cost_tol : converged when the cost changes by less than cost_tol per sample [nats]...
-    step_tol : ...and no parameter moves by more than step_tol of its sigma,
-    grad_tol : or the Newton decrement g^T Mi^+ g falls below grad_tol
+    Converged when any of
+      - the relative cost change |dJ| / max(|J|, N) < cost_tol and no parameter moved by more than
+        10 step_tol of its sigma;
+      - no parameter moved by more than step_tol of its sigma;
+      - the Newton decrement g^T Mi^+ g (twice the cost decrease the full step predicts) < grad_tol;
+      - the line search finds no decrease, and the full step is below 10 step_tol sigma (the
+        optimum, within the cost's numerical precision).
     svd_threshold : singular values of the normalised information matrix below this fraction of the
-                    largest are dropped from the pseudo-inverse
+                    largest are dropped from the pseudo-inverse (condition number 1e10)
     correlation_warning : correlated pairs above this |rho| are reported
     """
 
     max_iterations: int = 40
-    cost_tol: float = 1e-9
+    cost_tol: float = 1e-5
     step_tol: float = 1e-3
-    grad_tol: float = 1e-8
+    grad_tol: float = 1e-6
     svd_threshold: float = 1e-10
     correlation_warning: float = 0.95
-    max_halvings: int = 12
 
 
 MIN_SAMPLES = 20
@@ -102,7 +108,12 @@ class _Problem:
         if sens:
             for k, name in enumerate(free):
                 v[name][k + 1] += 1j * CS_STEP * max(1.0, abs(vals[name]))
-        y = self.outputs(batch(v))
+        try:
+            with np.errstate(all="ignore"):
+                y = self.outputs(batch(v))
+        except np.linalg.LinAlgError:
+            raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)") from None
         if not np.all(np.isfinite(y)):
             raise FitError("the model's response became non-finite: the fit diverged "
                            "(check the rig file's lengths and mass, and the data's units)")
@@ -137,6 +148,20 @@ def _info(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray):
     return Mi, g
 
 
+def _steps(Mi: np.ndarray, g: np.ndarray, threshold: float):
+    """Candidate steps: Gauss-Newton (SVD pseudo-inverse), its half, then Levenberg-Marquardt."""
+    d = np.sqrt(np.diag(Mi))
+    U, s, Vt = np.linalg.svd(Mi / np.outer(d, d))
+    keep = s > threshold * s[0]
+    gn = g / d
+    proj = U[:, keep].T @ gn
+    full = (Vt[keep].T @ (proj / s[keep])) / d
+    yield full
+    yield 0.5 * full
+    for lam in (1e-6, 1e-4, 1e-2, 1e-1, 1.0, 10.0, 100.0):
+        yield (Vt[keep].T @ (proj / (s[keep] + lam * s[0]))) / d
+
+
 def _pinv(Mi: np.ndarray, threshold: float, names: list[str]):
     """SVD pseudo-inverse of the diagonal-normalised information matrix; the dropped directions."""
     d = np.sqrt(np.diag(Mi))
@@ -154,23 +179,34 @@ def _pinv(Mi: np.ndarray, threshold: float, names: list[str]):
 
 
 def _coloured_correction(S, v, R, mask, cov):
-    """Covariance corrected for coloured residuals (Morelli & Klein), via FFT convolutions."""
+    """Covariance corrected for coloured residuals (Morelli & Klein), via FFT convolutions.
+
+    The residual autocorrelation of each channel is used up to a lag L (its correlation length:
+    four times the first lag where |rho(k)/rho(0)| < 2/sqrt(N), at most N/4) with Bartlett weights
+    (1 - |k|/(L+1)), which keep the correction positive semi-definite. Summing every lag of the
+    sample autocorrelation instead gives sum_k rho(k) = (sum v)^2 / N, near zero once biases are
+    fitted, and a corrected bound smaller than the Cramer-Rao bound even for white residuals.
+    """
     n = S.shape[0]
     mid = np.zeros((n, n))
     N = v.shape[0]
     nfft = 1 << int(np.ceil(np.log2(2 * N)))
     for j in range(v.shape[1]):
-        if not np.isfinite(R[j]) or mask[:, j].sum() < 2:
+        nj = int(mask[:, j].sum())
+        if not np.isfinite(R[j]) or nj < 2:
             continue
         vj = v[:, j] * mask[:, j]
         fv = np.fft.rfft(vj, nfft)
-        acf = np.fft.irfft(np.abs(fv) ** 2, nfft)[:N] / mask[:, j].sum()
-        # symmetric two-sided kernel rho(k), k = -(N-1)..N-1, applied to each sensitivity column
-        kern = np.concatenate([acf[::-1], acf[1:]])
+        acf = np.fft.irfft(np.abs(fv) ** 2, nfft)[:N] / nj
+        small = np.nonzero(np.abs(acf[1:]) < 2.0 / np.sqrt(nj) * acf[0])[0]
+        first = int(small[0]) + 1 if small.size else N
+        L = int(min(max(4 * first, 1), N // 4))
+        lags = np.arange(L + 1)
+        acf = acf[:L + 1] * (1.0 - lags / (L + 1.0))
+        kern = np.concatenate([acf[::-1], acf[1:]])  # lags -L..L
         Sj = S[:, :, j] * mask[None, :, j]
-        fk = np.fft.rfft(kern, 2 * nfft)
-        fS = np.fft.rfft(Sj, 2 * nfft, axis=1)
-        TS = np.fft.irfft(fS * fk[None], 2 * nfft, axis=1)[:, N - 1:2 * N - 1]
+        m = 1 << int(np.ceil(np.log2(N + 2 * L + 1)))
+        TS = np.fft.irfft(np.fft.rfft(Sj, m, axis=1) * np.fft.rfft(kern, m)[None], m, axis=1)[:, L:L + N]
         mid += (Sj @ TS.T) / R[j] ** 2
     mid = 0.5 * (mid + mid.T)
     return cov @ mid @ cov
@@ -226,24 +262,23 @@ def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet
         p_old = np.array([ps[n].value for n in free])
         lo = np.array([ps[n].bounds[0] for n in free])
         hi = np.array([ps[n].bounds[1] for n in free])
-        alpha, accepted = 1.0, False
-        for _ in range(opts.max_halvings):
-            p_new = np.clip(p_old + alpha * dp, lo, hi)
+        accepted = False
+        for cand in _steps(Mi, g, opts.svd_threshold):
+            p_new = np.clip(p_old + cand, lo, hi)
             trial = ps.with_values(dict(zip(free, p_new)))
             try:
                 y_try, _ = prob.evaluate(trial, free, sens=False)
             except FitError:
-                alpha *= 0.5
                 continue
             v_try = prob.residuals(y_try)
             J_try = prob.cost(v_try)
-            if np.isfinite(J_try) and J_try <= J + 1e-12 * abs(J):
+            if np.isfinite(J_try) and J_try < J:
                 accepted = True
                 break
-            alpha *= 0.5
+        full_step = float(np.max(np.abs(dp) / sig))
         if not accepted:
-            if decrement < 1e3 * opts.grad_tol * max(1.0, N_total) ** 0:
-                converged, reason = True, "no further decrease of the cost (at the optimum)"
+            if full_step < 10 * opts.step_tol or decrement < 1e3 * opts.grad_tol:
+                converged, reason = True, "at the optimum (no further decrease of the cost)"
             else:
                 reason = "the line search found no decrease of the cost: the fit diverged"
             break
@@ -253,8 +288,10 @@ def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet
         history.append(Iteration(J, step, {n: ps[n].value for n in free}))
         if progress is not None:
             progress(history[-1])
-        if (dJ < opts.cost_tol * N_total and step < opts.step_tol) or decrement < opts.grad_tol:
-            converged, reason = True, "cost change, parameter step and gradient below tolerance"
+        rel = abs(dJ) / max(abs(J), N_total)
+        if ((rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol
+                or decrement < opts.grad_tol):
+            converged, reason = True, "cost change, parameter step or gradient below tolerance"
             y0, S = prob.evaluate(ps, free)
             break
         y0, S = prob.evaluate(ps, free)

@@ -152,9 +152,24 @@ def initial_state_lsq(model, params: ParameterSet, series: ImuSeries, rig: Rig,
     return dict(zip(names + bias_names, map(float, sol)))
 
 
+def check_swing(rig: Rig, series: ImuSeries) -> None:
+    """Raise DataError when the rates never rise above the noise: there is no swing to fit."""
+    from .errors import DataError
+    rates = series.y[:, :3]
+    ok = np.isfinite(rates).any(axis=0)
+    if not ok.any():
+        return
+    spread = np.nanmax(rates[:, ok], axis=0) - np.nanmin(rates[:, ok], axis=0)
+    res = np.asarray(rig.resolution[:3])[ok]
+    if np.all(spread < 50 * res):
+        raise DataError(f"no swing found: the rates vary by at most {spread.max():.3g} rad/s, "
+                        f"within 50 resolutions ({res.max():.3g} rad/s) of rest; give the aircraft a push")
+
+
 def start_parameters(model, rig: Rig, series: ImuSeries, grid: Grid | None = None,
                      params: ParameterSet | None = None) -> ParameterSet:
     """The full start parameter set of `model` for this swing, from the rig file and the data."""
+    check_swing(rig, series)
     base = params if params is not None else model.default_parameters(rig)
     start = inertia_from_frequencies(rig, series)
     start.update(orientation_from_gravity(rig, series))

@@ -92,27 +92,50 @@ def _propagate(phi, gam0, gam1, jac, dc, x0, n_steps, xs, ws):
 def discretise(F: np.ndarray, G: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Phi, Gam0, Gam1 for a batch of (F (B,8,8), G (B,8,4)) and step h [s].
 
-    One matrix exponential of the block matrix [[F h, I, 0], [0, 0, I], [0, 0, 0]] gives
-    e^{Fh}, phi1(Fh) and phi2(Fh) at once (the phi-functions of exponential integrators).
+    One matrix exponential of the block matrix [[F h, G h, 0], [0, 0, I], [0, 0, 0]] (16 x 16)
+    gives e^{Fh} and phi1(Fh) G h, phi2(Fh) G h at once (the phi-functions of exponential
+    integrators, Van Loan's block-triangular construction).
     """
-    nb, n, _ = F.shape
-    Z = np.zeros((nb, 3 * n, 3 * n), dtype=np.complex128)
+    nb, n, m = G.shape
+    Z = np.zeros((nb, n + 2 * m, n + 2 * m), dtype=np.complex128)
     Z[:, :n, :n] = F * h
-    Z[:, :n, n:2 * n] = np.eye(n)
-    Z[:, n:2 * n, 2 * n:] = np.eye(n)
+    Z[:, :n, n:n + m] = G * h
+    Z[:, n:n + m, n + m:] = np.eye(m)
     E = scipy.linalg.expm(Z)
-    phi = E[:, :n, :n]
-    phi1 = E[:, :n, n:2 * n]
-    phi2 = E[:, :n, 2 * n:]
-    return phi, h * phi1 @ G, h * phi2 @ G
+    return E[:, :n, :n], E[:, :n, n:n + m], E[:, :n, n + m:]
 
 
-def propagate(F, G, jac, dc, x0, h: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """States xs (B, n_steps+1, 8) and damping forces ws (B, n_steps+1, 4) on the uniform grid."""
-    phi, gam0, gam1 = discretise(F, G, h)
+def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the distinct rows of a complex (B, k) array, and each row's index among them."""
+    key = np.concatenate([a.real, a.imag], axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return first, inverse.ravel()
+
+
+def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
+              structure: np.ndarray | None = None, dynamics: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """States xs (K, n_steps+1, 8), damping forces ws (K, n_steps+1, 4) on the uniform grid, for the
+    K distinct trajectories of the batch, and each batch member's index among them (B,).
+
+    structure, dynamics : optional (B, k) arrays of the parameters that shape F and G, and of every
+    parameter that shapes the trajectory; batch members that share them share the work (in a
+    complex-step batch most members perturb output-only parameters or the initial state).
+    """
     nb = x0.shape[0]
-    xs = np.empty((nb, n_steps + 1, 8), dtype=np.complex128)
-    ws = np.empty((nb, n_steps + 1, 4), dtype=np.complex128)
+    if structure is not None:
+        su, sinv = unique_rows(structure)
+        phi, gam0, gam1 = (a[sinv] for a in discretise(F[su], G[su], h))
+    else:
+        phi, gam0, gam1 = discretise(F, G, h)
+    if dynamics is not None:
+        du, dinv = unique_rows(dynamics)
+    else:
+        du, dinv = np.arange(nb), np.arange(nb)
+    k = du.size
+    xs = np.empty((k, n_steps + 1, 8), dtype=np.complex128)
+    ws = np.empty((k, n_steps + 1, 4), dtype=np.complex128)
     c = np.ascontiguousarray
-    return _propagate(c(phi), c(gam0), c(gam1), c(jac, dtype=np.complex128), c(dc, dtype=np.complex128),
-                      c(x0, dtype=np.complex128), int(n_steps), xs, ws)
+    _propagate(c(phi[du]), c(gam0[du]), c(gam1[du]), c(jac[du], dtype=np.complex128),
+               c(dc[du], dtype=np.complex128), c(x0[du], dtype=np.complex128), int(n_steps), xs, ws)
+    return xs, ws, dinv

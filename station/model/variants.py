@@ -28,13 +28,16 @@ from .. import frames
 from ..params import EXCLUDED, FIXED, FREE, Parameter, ParameterSet
 from ..rig import Rig
 from . import generated
-from .propagate import propagate
+from .propagate import propagate, unique_rows
 
 G0 = 9.80665  # standard gravity [m/s^2]
 
 STATES = ("sigma", "tau", "psi", "theta")
 INERTIA = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")
 INITIAL_STATE = tuple(f"{s}_0" for s in STATES) + tuple(f"{s}_dot_0" for s in STATES)
+DAMPING = ("dX", "dY", "dN", "dM", "cX", "cY", "cN", "cM")
+STRUCTURE = ("r", "e", "Iy_B", "Iz_B", "Iyz_B", "R_l")  # shape F and G of eq. (5)
+DYNAMICS = STRUCTURE + DAMPING + INITIAL_STATE          # shape the trajectory; the rest only the outputs
 
 
 @dataclass(frozen=True)
@@ -127,24 +130,28 @@ class LinearModel:
 
     # -- the model -----------------------------------------------------------------------------
     def matrices(self, v: dict[str, np.ndarray], rig: Rig):
-        """M, K (B,4,4), and the damping kinematics jac (B,2,4), for a batch of parameter values."""
+        """M, K (B,4,4), and the damping kinematics jac (B,2,4), for a batch of parameter values.
+
+        Eq. (3) from station.model.generated (derived, not typed); the lateral sway's effective
+        length R_l replaces R_o in its decoupled equation.
+        """
         R_o, d, m = rig.pendulum_length, rig.half_separation, rig.mass
-        nb = np.broadcast(*v.values()).shape[0]
-        M = np.empty((nb, 4, 4), dtype=np.complex128)
-        K = np.empty((nb, 4, 4), dtype=np.complex128)
-        jac = np.empty((nb, 2, 4), dtype=np.complex128)
-        for b in range(nb):
+        struct = np.stack([v[n] for n in STRUCTURE], -1)
+        first, inverse = unique_rows(struct)
+        k = first.size
+        M = np.empty((k, 4, 4), dtype=np.complex128)
+        K = np.empty((k, 4, 4), dtype=np.complex128)
+        jac = np.empty((k, 2, 4), dtype=np.complex128)
+        for i, b in enumerate(first):
             r, e, R_l = v["r"][b], v["e"][b], v["R_l"][b]
-            Mb, Kb = generated.linear_mass_stiffness(
+            M[i], K[i] = generated.linear_mass_stiffness(
                 R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0)
-            M[b], K[b] = Mb, Kb
             J = generated.cg_velocity_jacobian(R_o, r, e)
-            jac[b] = J[:2]
-            # the lateral sway's effective length replaces R_o in its decoupled equation
-            M[b, 1, 1] = R_l ** 2
-            K[b, 1, 1] = G0 * R_l
-            jac[b, 1, 1] = J[1, 1] * R_l / R_o
-        return M, K, jac
+            jac[i] = J[:2]
+            M[i, 1, 1] = R_l ** 2
+            K[i, 1, 1] = G0 * R_l
+            jac[i, 1, 1] = J[1, 1] * R_l / R_o
+        return M[inverse], K[inverse], jac[inverse]
 
     def system(self, v: dict[str, np.ndarray], rig: Rig) -> "System":
         """The state-space pieces of eq. (5) for a batch of parameter values (B,)."""
@@ -157,7 +164,7 @@ class LinearModel:
         F[:, 4:, :4] = A
         Gm = np.zeros((nb, 8, 4), dtype=np.complex128)
         Gm[:, 4:, :] = Minv
-        dc = np.stack([v[n] for n in ("dX", "dY", "dN", "dM", "cX", "cY", "cN", "cM")], -1)
+        dc = np.stack([v[n] for n in DAMPING], -1)
         x0 = np.stack([v[n] for n in INITIAL_STATE], -1)
         return System(F, Gm, A, Minv, jac, dc, x0)
 
@@ -170,28 +177,33 @@ class LinearModel:
         grid = grid or Grid.for_times(t)
         v = batch(v)
         sy = self.system(v, rig)
-        xs, ws = propagate(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, grid.h, grid.n_steps)
-        # cubic Hermite interpolation of the state to the sample times
-        xd = np.einsum("bij,bnj->bni", sy.F, xs) + np.einsum("bij,bnj->bni", sy.Gm, ws)
+        xs, ws, member = propagate(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, grid.h, grid.n_steps,
+                           structure=np.stack([v[n] for n in STRUCTURE], -1),
+                           dynamics=np.stack([v[n] for n in DYNAMICS], -1))
         u = (t - grid.t0) / grid.h
-        if grid.n_steps > 0:
-            idx = np.clip(np.floor(u).astype(int), 0, grid.n_steps - 1)
-            s = (u - idx)[None, :, None]
+        node = np.rint(u).astype(int)
+        if np.all(np.abs(u - node) < 1e-9):
+            x = xs[:, np.clip(node, 0, grid.n_steps)][member]  # samples on grid nodes
+        else:
+            # cubic Hermite interpolation of the state to the sample times
+            xs, ws = xs[member], ws[member]
+            xd = xs @ np.swapaxes(sy.F, 1, 2) + ws @ np.swapaxes(sy.Gm, 1, 2)
+            idx = np.clip(np.floor(u).astype(int), 0, max(grid.n_steps - 1, 0))
+            s = np.clip(u - idx, 0.0, 1.0)[None, :, None]
             h00 = 2 * s ** 3 - 3 * s ** 2 + 1
             h10 = s ** 3 - 2 * s ** 2 + s
             h01 = -2 * s ** 3 + 3 * s ** 2
             h11 = s ** 3 - s ** 2
+            nxt = np.minimum(idx + 1, grid.n_steps)
             x = (h00 * xs[:, idx] + h10 * grid.h * xd[:, idx]
-                 + h01 * xs[:, idx + 1] + h11 * grid.h * xd[:, idx + 1])
-        else:
-            x = xs[:, np.zeros(t.size, int)]
+                 + h01 * xs[:, nxt] + h11 * grid.h * xd[:, nxt])
         return self.observe(v, sy, x, rig)
 
     def observe(self, v: dict[str, np.ndarray], sy: "System", x: np.ndarray, rig: Rig) -> np.ndarray:
         """Output equation (6): y (B, N, 6) in F_M from states x (B, N, 8)."""
         w = damping_forces(x, sy.jac, sy.dc)
         q, qd = x[..., :4], x[..., 4:]
-        qdd = np.einsum("bij,bnj->bni", sy.A, q) + np.einsum("bij,bnj->bni", sy.Minv, w)
+        qdd = q @ np.swapaxes(sy.A, 1, 2) + w @ np.swapaxes(sy.Minv, 1, 2)
         R_o = rig.pendulum_length
         xm, ym, zm = (v[n][:, None] for n in ("x_M", "y_M", "z_M"))
         R_l = v["R_l"][:, None]
@@ -202,8 +214,9 @@ class LinearModel:
             -R_l * tdd + xm * pdd,
             -xm * thdd - G0 * np.ones_like(thdd)], -1)
         c_mb = self.dcm(v, rig)
-        om = np.einsum("bij,bnj->bni", c_mb, omega_b)
-        fm = np.einsum("bij,bnj->bni", c_mb, f_b)
+        c_bm = np.swapaxes(c_mb, 1, 2)
+        om = omega_b @ c_bm
+        fm = f_b @ c_bm
         bias_w = np.stack([v["bias_p"], v["bias_q"], v["bias_r"]], -1)[:, None, :]
         bias_f = np.stack([v["bias_ax"], v["bias_ay"], v["bias_az"]], -1)[:, None, :]
         return np.concatenate([om + bias_w, fm + bias_f], -1)
@@ -239,8 +252,8 @@ def batch(v: dict) -> dict[str, np.ndarray]:
 def damping_forces(x: np.ndarray, jac: np.ndarray, dc: np.ndarray) -> np.ndarray:
     """Vectorised eq. (4): w (B, N, 4) from states x (B, N, 8); same law as propagate._damping."""
     qd = x[..., 4:]
-    vx = np.einsum("bk,bnk->bn", jac[:, 0], qd)
-    vy = np.einsum("bk,bnk->bn", jac[:, 1], qd)
+    vx = (qd @ jac[:, 0, :, None])[..., 0]
+    vy = (qd @ jac[:, 1, :, None])[..., 0]
     sgn = lambda a: np.where(a.real >= 0, 1.0, -1.0)  # noqa: E731 - sign of the real part, complex-step safe
     d = [dc[:, i][:, None] for i in range(8)]
     fx = -(d[0] * vx * vx * sgn(vx) + d[4] * vx)

@@ -1,0 +1,604 @@
+"""Live recording: port -> decoder -> MCAP recording -> swing detection -> fit -> results and Rerun.
+
+    Reader thread (drivers)            main thread                          fit worker (1 thread)
+    read() -> decoder.feed -> queue -> RecordingWriter.write  (every sample)
+                                       SwingDetector.feed      -> swing ended -> fit(series, rig)
+                                       Viz.log_samples (batches)                  |
+                                       status line              <-----------------'
+                                       result line, .fits.json, Viz.log_fit
+
+Every sample the decoder yields is written to the recording first, then fed to the detector, in
+arrival order, in one thread; a swing's fit is given exactly those samples' floats (the recording
+stores them as JSON, which reads back to the same floats). `run_replay` drives the same pipeline
+from a recording, so a replay finds the same swings and gives the same fits, bit for bit.
+
+Stopping: `stop_event` (the CLI sets it on Ctrl-C and SIGTERM), `seconds` of samples, or the port
+vanishing (summary.exit_code 3). In every case the samples received are written, the recording is
+closed (counts of bad, lost and duplicate samples in its metadata), a swing still running is ended
+("stopped") and fitted, and running fits are waited for.
+"""
+from __future__ import annotations
+
+import math
+import queue
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from drivers.sample import ImuSample
+from .errors import DeviceError, StationError
+from .recording import RecordingWriter, read_recording
+from .results_io import enter_marks, fits_path, fit_to_json, read_fits, swing_entry, write_fits
+from .rig import Rig
+from .series import ImuSeries
+from .swings import DetectorOptions, Swing, SwingDetector, SwingEvent
+
+VIZ_INTERVAL = 0.01
+"""[s] samples are sent to Rerun in batches at most this old (10 ms keeps the view within a frame)."""
+FLUSH_INTERVAL = 1.0   # [s] of wall time: the recording is fsynced at least this often
+STATUS_TTY_INTERVAL = 0.25   # [s] between carriage-return updates of the status line on a terminal
+STATUS_LINE_INTERVAL = 5.0   # [s] between plain status lines when the stream is not a terminal
+WALL_GRACE = 5.0       # [s] `seconds` also ends a run this long past it on the wall clock
+QUEUE_WAIT = 0.05      # [s] longest the main loop sleeps on an empty queue
+EXIT_DEVICE_GONE = 3   # exit code when the device vanished
+_RECENT_S = 10.0       # [s] of samples kept before a swing start (an "already swinging" start is in the past)
+
+# why a run ended
+STOP_REQUESTED = "stopped"       # stop_event (Ctrl-C, SIGTERM)
+STOP_SECONDS = "seconds"         # `seconds` of samples recorded
+STOP_DEVICE = "device gone"      # the port vanished
+STOP_END = "end of recording"    # replay reached the last sample
+
+
+@dataclass
+class LiveSummary:
+    """What a live run or replay did.
+
+    recording : the recording written (live) or read (replay)
+    fits_path : the .fits.json written; None if none was
+    samples : samples written (live) or replayed
+    counts : bad, lost, duplicates (decoder counts; replay: from the recording)
+    swings : the .fits.json entries, one per swing detected
+    stop_reason : STOP_REQUESTED, STOP_SECONDS, STOP_DEVICE or STOP_END
+    error : one-line message when the device vanished, else None
+    viz_note : where the Rerun data went
+    """
+
+    recording: Path | None
+    fits_path: Path | None
+    samples: int = 0
+    counts: dict[str, int] = field(default_factory=dict)
+    swings: list[dict[str, Any]] = field(default_factory=list)
+    stop_reason: str = ""
+    error: str | None = None
+    viz_note: str = ""
+
+    @property
+    def exit_code(self) -> int:
+        """0, or EXIT_DEVICE_GONE (3) if the device vanished."""
+        return EXIT_DEVICE_GONE if self.stop_reason == STOP_DEVICE else 0
+
+
+# --------------------------------------------------------------------------- terminal output
+
+
+class StatusLine:
+    """The one-line live status: rewritten in place on a terminal, a plain line every few seconds else."""
+
+    def __init__(self, stream: IO[str] | None) -> None:
+        self.stream = stream
+        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
+        self._shown = False
+        self._last = -math.inf
+
+    def update(self, text: str, now: float, force: bool = False) -> None:
+        if self.stream is None:
+            return
+        interval = STATUS_TTY_INTERVAL if self.tty else STATUS_LINE_INTERVAL
+        if not force and now - self._last < interval:
+            return
+        self._last = now
+        if self.tty:
+            self.stream.write("\r" + text + "\x1b[K")
+            self._shown = True
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def message(self, text: str) -> None:
+        """A line of its own (the status line is cleared first and redrawn at the next update)."""
+        if self.stream is None:
+            return
+        self.clear()
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def clear(self) -> None:
+        if self.tty and self._shown and self.stream is not None:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            self._shown = False
+
+
+RESULT_PARAMS: tuple[tuple[str, str, str], ...] = (
+    ("r", "m", "{:.4f}"), ("e", "m", "{:.4f}"),
+    ("Iy_B", "kg m^2", "{:.1f}"), ("Iz_B", "kg m^2", "{:.1f}"), ("Iyz_B", "kg m^2", "{:.1f}"))
+
+
+def result_line(entry: Mapping[str, Any]) -> str:
+    """One line of the result table for a .fits.json entry."""
+    head = (f"swing {entry['swing']}: {entry['t_start']:7.2f} - {entry['t_end']:7.2f} s "
+            f"({entry['reason']}, {entry['samples']} samples)")
+    if entry["status"] == "discarded":
+        return f"{head}  discarded: shorter than the minimum swing length"
+    if entry["status"] == "failed":
+        return f"{head}  fit failed: {entry['error']}"
+    fit = entry["fit"]
+    parts = []
+    for name, unit, fmt in RESULT_PARAMS:
+        p = fit["parameters"].get(name)
+        if p is None or p["value"] is None:
+            continue
+        sigma = "" if p["sigma"] is None else f" +- {p['sigma']:.2g}"
+        parts.append(f"{name} = {fmt.format(p['value'])}{sigma} {unit}")
+    conv = "converged" if fit["converged"] else "NOT converged"
+    return f"{head}  " + "  ".join(parts) + f"  [{conv}, {fit['iterations']} it]"
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+
+class _Batches:
+    """Stands in for the decoder in the Reader: feeds it and queues each read's samples as one batch,
+    stamped with the time the read returned (one queue operation per read, not per sample)."""
+
+    def __init__(self, decoder, out: queue.Queue) -> None:
+        self.decoder = decoder
+        self.out = out
+
+    @property
+    def stats(self):
+        return self.decoder.stats
+
+    def feed(self, data: bytes) -> list[ImuSample]:
+        arrived = time.monotonic()
+        samples = self.decoder.feed(data)
+        if samples:
+            self.out.put((arrived, samples))
+        return []
+
+
+class Pipeline:
+    """Recording, swing detection, fitting and display of a stream of samples (one thread drives it).
+
+    rig : the rig the samples were recorded on
+    writer : the recording to write every sample to; None for a replay
+    detector : the swing detector
+    viz : a station.viz.Viz (mode "off" for none)
+    fits_out : where to write the .fits.json; None: nowhere
+    model : estimator model variant
+    """
+
+    def __init__(self, rig: Rig, writer: RecordingWriter | None, detector: SwingDetector, viz,
+                 fits_out: Path | None, status: StatusLine, results: IO[str] | None,
+                 model: str = "linear", latency_log: list[float] | None = None) -> None:
+        self.rig = rig
+        self.writer = writer
+        self.detector = detector
+        self.viz = viz
+        self.fits_out = fits_out
+        self.status = status
+        self.results = results
+        self.model = model
+        self.latency_log = latency_log
+        self.samples = 0
+        self.rejected = 0
+        self.t_first: float | None = None
+        self.entries: list[dict[str, Any]] = []
+        self._recent: deque[tuple[float, float, tuple]] = deque()
+        self._swing: list[tuple[float, float, tuple]] | None = None
+        self._swing_index = 0
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fit")
+        self._fits: list[tuple[int, Swing, int, Future]] = []   # index, swing, samples, fit
+        self._viz_t: list[float] = []
+        self._viz_y: list[tuple] = []
+        self._viz_arrivals: list[tuple[float, int]] = []
+        self._viz_due: float | None = None
+        self._wall_start = time.monotonic()
+        self._rate_marks: deque[tuple[float, int]] = deque()
+        self._flushed_at = time.monotonic()
+        self._flushed_samples = 0
+        self._header_printed = False
+
+    # -- samples ---------------------------------------------------------------------------------
+
+    def process(self, samples: Iterable[ImuSample], arrived: float | None = None,
+                t_limit: float | None = None) -> bool:
+        """Take samples in arrival order; False (and the rest not taken) once t_limit [s] is passed.
+
+        arrived : wall time (time.monotonic) the samples were read [s], for the latency figures
+        t_limit : samples later than t_first + t_limit are not taken
+        """
+        n0 = self.samples
+        ok = True
+        for s in samples:
+            values = s.values
+            if any(math.isinf(v) for v in values) or not (math.isfinite(s.t) and math.isfinite(s.t_acq)):
+                self.rejected += 1   # a recording holds finite values or NaN (absent) only
+                continue
+            if self.t_first is None:
+                self.t_first = s.t
+            if t_limit is not None and s.t - self.t_first > t_limit:
+                ok = False
+                break
+            if self.writer is not None:
+                self.writer.write(s.t, s.t_acq, values, s.seq)
+            self.samples += 1
+            row = (s.t, s.t_acq, values)
+            self._recent.append(row)
+            while self._recent[0][0] < s.t - _RECENT_S:
+                self._recent.popleft()
+            if self._swing is not None:
+                self._swing.append(row)
+            self._viz_t.append(s.t)
+            self._viz_y.append(values)
+            for event in self.detector.feed(s.t, values):
+                self._on_event(event)
+        if self.samples > n0:
+            now = time.monotonic()
+            if self._viz_due is None:
+                self._viz_due = now + VIZ_INTERVAL
+            if arrived is not None:
+                self._viz_arrivals.append((arrived, self.samples - n0))
+        return ok
+
+    def _on_event(self, event: SwingEvent) -> None:
+        self.viz.log_swing_state(event.t, f"{event.kind} ({event.reason})", event.amplitude)
+        if event.kind == "started":
+            t0 = event.t
+            self._swing = [r for r in self._recent if r[0] >= t0]
+            return
+        if event.kind not in ("ended", "discarded") or event.swing is None:
+            return
+        swing = event.swing
+        rows = [r for r in (self._swing or []) if swing.t_start <= r[0] <= swing.t_end]
+        self._swing = None
+        k = self._swing_index
+        self._swing_index += 1
+        if event.kind == "discarded":
+            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, len(rows),
+                                        status="discarded"))
+            return
+        series = ImuSeries(np.array([r[0] for r in rows], dtype=float),
+                           np.array([r[2] for r in rows], dtype=float).reshape(len(rows), 6),
+                           np.array([r[1] for r in rows], dtype=float), {"swing": k})
+        self.viz.log_swing_state(swing.t_end, f"fitting swing {k}")
+        self._fits.append((k, swing, len(rows), self._pool.submit(self._fit, series)))
+
+    def _fit(self, series: ImuSeries):
+        from .estimate import fit
+        return fit(series, self.rig, model=self.model)
+
+    def _add_entry(self, entry: dict[str, Any]) -> None:
+        self.entries.append(entry)
+        self.entries.sort(key=lambda e: e["swing"])
+        if self.fits_out is not None:
+            write_fits(self.fits_out, self.entries)
+        if self.results is not None:
+            self.status.clear()
+            self.results.write(result_line(entry) + "\n")
+            self.results.flush()
+
+    # -- housekeeping ----------------------------------------------------------------------------
+
+    def tick(self, now: float | None = None, force_viz: bool = False) -> None:
+        """Send due samples to Rerun, collect finished fits, fsync the recording when a second is up."""
+        now = time.monotonic() if now is None else now
+        if self._viz_t and (force_viz or self._viz_due is None or now >= self._viz_due):
+            self.flush_viz()
+        self.collect_fits()
+        if self.writer is not None and self.writer.samples > self._flushed_samples \
+                and now - self._flushed_at >= FLUSH_INTERVAL:
+            self.writer.flush()
+            self._flushed_at = now
+            self._flushed_samples = self.writer.samples
+
+    def flush_viz(self) -> None:
+        if not self._viz_t:
+            return
+        t = np.array(self._viz_t, dtype=float)
+        y = np.array(self._viz_y, dtype=float).reshape(t.size, 6)
+        self._viz_t, self._viz_y = [], []
+        self._viz_due = None
+        self.viz.log_samples(t, y)
+        if self.latency_log is not None:
+            logged = time.monotonic()
+            for arrived, n in self._viz_arrivals:
+                self.latency_log.extend([logged - arrived] * n)
+        self._viz_arrivals = []
+
+    def collect_fits(self, wait: bool = False) -> None:
+        """Handle the fits that are done (all of them, in swing order, if wait)."""
+        while self._fits:
+            k, swing, n, future = self._fits[0]
+            if not future.done():
+                if not wait:
+                    return
+                self.status.message(f"waiting for the fit of swing {k} "
+                                    f"({swing.t_start:.1f} - {swing.t_end:.1f} s) ...")
+            self._fits.pop(0)
+            try:
+                result = future.result()
+            except StationError as e:
+                self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
+                                            status="failed", error=str(e)))
+                self.viz.log_text(f"swing {k}: fit failed: {e}", level="ERROR", t=swing.t_end)
+                continue
+            except Exception as e:  # noqa: BLE001 - one failed fit must not end the recording
+                msg = f"{type(e).__name__}: {e}"
+                self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
+                                            status="failed", error=msg))
+                continue
+            self.viz.log_fit(result, swing_index=k)
+            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
+                                        status="fitted", fit=fit_to_json(result, self.rig)))
+
+    def status_text(self, counts: Mapping[str, int], now: float) -> str:
+        """samples, rate [1/s], bad/lost, elapsed [s], swing state."""
+        self._rate_marks.append((now, self.samples))
+        while len(self._rate_marks) > 2 and self._rate_marks[1][0] < now - 2.0:
+            self._rate_marks.popleft()
+        t0, n0 = self._rate_marks[0]
+        rate = (self.samples - n0) / (now - t0) if now > t0 else 0.0
+        det = self.detector
+        state = det.state
+        if det.swing_start is not None and det.t_last is not None:
+            state += f" {det.t_last - det.swing_start:.1f} s"
+        if math.isfinite(det.amplitude):
+            state += f", amplitude {det.amplitude:.4f} rad/s"
+        if self._fits:
+            state += f", fitting swing {self._fits[0][0]}"
+        return (f"samples {self.samples}  rate {rate:.1f}/s  bad {counts.get('bad', 0)} "
+                f"lost {counts.get('lost', 0)}  elapsed {now - self._wall_start:.1f} s  swing: {state}")
+
+    def finish(self) -> None:
+        """End a running swing (STOPPED), then wait for every fit and handle it."""
+        for event in self.detector.finish():
+            self._on_event(event)
+        self.flush_viz()
+        self.collect_fits(wait=True)
+        self._pool.shutdown(wait=True)
+
+
+def _counts(stats, rejected: int) -> dict[str, int]:
+    return {"bad": stats.bad_checksum + stats.malformed + rejected, "lost": stats.lost,
+            "duplicates": stats.duplicates}
+
+
+def _streams(status, results):
+    """The streams asked for; "stderr"/"stdout" (the defaults) are looked up now, not at import."""
+    return (sys.stderr if status == "stderr" else status, sys.stdout if results == "stdout" else results)
+
+
+def _open_viz(rerun_mode: str, rerun_target: str | None, fallback: Path):
+    from .viz import open_sink
+    return open_sink(rerun_mode, rerun_target, fallback_path=fallback)
+
+
+# --------------------------------------------------------------------------- live
+
+
+def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 115200,
+             out_path: str | Path, metadata: Mapping[str, str] | None = None,
+             seconds: float | None = None, swing_seconds: float | None = None,
+             rerun_mode: str = "off", rerun_target: str | None = None,
+             status_stream: IO[str] | None | str = "stderr", result_stream: IO[str] | None | str = "stdout",
+             stop_event: threading.Event | None = None, enter_events: queue.Queue | None = None,
+             detector_options: DetectorOptions | None = None, model: str = "linear",
+             latency_log: list[float] | None = None,
+             on_ready: Callable[[], None] | None = None) -> LiveSummary:
+    """Record from a device, find swings, fit each as it ends; returns what happened.
+
+    port_or_url : device path or pyserial URL (sim://beaver?speed=max)
+    driver : "line" (station line protocol) or "mavlink" (asks for HIGHRES_IMU at 20 Hz on open)
+    baud : line speed [bit/s]
+    out_path : the .mcap to create (never overwritten); fits go to <out_path>.fits.json
+    metadata : station.recording values (load_condition, pitch_attitude_deg, ...), strings
+    seconds : stop after this many seconds of samples [s] (or that plus WALL_GRACE of wall time)
+    swing_seconds : a swing ends after this long [s]
+    rerun_mode, rerun_target : station.viz.open_sink's mode and target
+    status_stream : where the live status line goes (default sys.stderr; None: nowhere);
+        result_stream : where the result lines go (default sys.stdout)
+    stop_event : set it to stop (Ctrl-C, SIGTERM); enter_events : a queue, one item per Enter press
+    latency_log : if a list, gets the delay [s] from each sample's read to its Rerun log call
+    on_ready : called once the port is open and the recording created (a device may start then)
+    Raises DeviceError if the port cannot be opened, RecordingError if the file cannot be created.
+    """
+    from drivers.serial_port import Reader, make_decoder, open_port
+
+    out_path = Path(out_path)
+    opts = detector_options or DetectorOptions()
+    if swing_seconds is not None:
+        opts = DetectorOptions(**{**opts.__dict__, "swing_seconds": float(swing_seconds)})
+    stop_event = stop_event or threading.Event()
+    meta = {"driver": driver, "port": port_or_url, "source": "station record", **(metadata or {})}
+    decoder = make_decoder(driver, rig.filter_delay)
+    send_first = b""
+    if driver == "mavlink":
+        from drivers.mavlink import request_interval_message
+        send_first = request_interval_message(20.0)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    port = open_port(port_or_url, baud)
+    status_stream, result_stream = _streams(status_stream, result_stream)
+    status = StatusLine(status_stream)
+    try:
+        writer = RecordingWriter(out_path, rig, meta)
+    except BaseException:
+        port.close()
+        raise
+    fits_out = fits_path(out_path)
+    viz = _open_viz(rerun_mode, rerun_target, out_path.with_suffix(".rrd"))
+    status.message(f"recording {out_path} from {port_or_url} ({driver}); Rerun: {viz.note}")
+    if enter_events is not None:
+        status.message("press Enter to end a swing, Ctrl-C to stop")
+    pipe = Pipeline(rig, writer, SwingDetector(opts), viz, fits_out, status, result_stream,
+                    model, latency_log)
+    q: queue.Queue = queue.Queue()
+    reader = Reader(port, _Batches(decoder, q), send_first=send_first)
+    summary = LiveSummary(out_path, None)
+    wall0 = time.monotonic()
+    try:
+        reader.start()
+        if on_ready is not None:
+            on_ready()
+        reason = ""
+        while not reason:
+            if stop_event.is_set():
+                reason = STOP_REQUESTED
+                break
+            try:
+                items = [q.get(timeout=QUEUE_WAIT)]
+            except queue.Empty:
+                items = []
+            while True:
+                try:
+                    items.append(q.get_nowait())
+                except queue.Empty:
+                    break
+            while enter_events is not None and not enter_events.empty():
+                enter_events.get_nowait()
+                pipe.detector.mark_end()
+            for arrived, samples in items:
+                if not pipe.process(samples, arrived, seconds):
+                    reason = STOP_SECONDS
+                    break
+            now = time.monotonic()
+            if not reason and seconds is not None and now - wall0 > seconds + WALL_GRACE:
+                reason = STOP_SECONDS
+            if not reason and not reader.is_alive() and q.empty():
+                reason = STOP_DEVICE
+            pipe.tick(now)
+            status.update(pipe.status_text(_counts(decoder.stats, pipe.rejected), now), now)
+        reader.stop()
+        if reason != STOP_SECONDS:
+            # what the reader got before it stopped is part of the recording
+            while True:
+                try:
+                    arrived, samples = q.get_nowait()
+                except queue.Empty:
+                    break
+                pipe.process(samples, arrived)
+        summary.stop_reason = reason
+        if reason == STOP_DEVICE:
+            err = reader.error
+            summary.error = str(err) if err is not None else f"port {port_or_url} stopped delivering data"
+            if err is not None and not isinstance(err, DeviceError):
+                summary.error = f"reading {port_or_url} failed: {type(err).__name__}: {err}"
+    finally:
+        reader.stop()
+        try:
+            port.close()
+        except Exception:  # noqa: BLE001 - the port may be gone already
+            pass
+        counts = _counts(decoder.stats, pipe.rejected)
+        writer.set_counts(**counts)
+        writer.close()
+        status.clear()
+    if summary.error:
+        status.message(f"station record: {summary.error}; the recording {out_path} holds the "
+                       f"{pipe.samples} samples received")
+    pipe.finish()
+    viz.close()
+    status.update(pipe.status_text(counts, time.monotonic()), time.monotonic(), force=True)
+    status.clear()
+    summary.samples = pipe.samples
+    summary.counts = counts
+    summary.swings = list(pipe.entries)
+    summary.fits_path = fits_out if fits_out.exists() else None
+    summary.viz_note = viz.note
+    return summary
+
+
+# --------------------------------------------------------------------------- replay
+
+
+def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mode: str = "off",
+               rerun_target: str | None = None, *, fits_out: str | Path | None = None,
+               marks: Iterable[float] | None = None, swing_seconds: float | None = None,
+               detector_options: DetectorOptions | None = None, model: str = "linear",
+               status_stream: IO[str] | None | str = "stderr", result_stream: IO[str] | None | str = "stdout",
+               stop_event: threading.Event | None = None) -> LiveSummary:
+    """Run a recording's samples through the live pipeline; the same swings and fits as live.
+
+    speed : times real time (2.0: twice as fast); None: as fast as possible
+    fits_out : where to write the replay's .fits.json; None: nowhere (the live one is never touched)
+    marks : sample times [s] of Enter presses; None: those of the live run's .fits.json, if any
+    swing_seconds : as given to the live run [s]
+    """
+    path = Path(recording_path)
+    rec = read_recording(path)
+    if marks is None:
+        live_fits = fits_path(path)
+        marks = enter_marks(read_fits(live_fits)) if live_fits.exists() else []
+    opts = detector_options or DetectorOptions()
+    if swing_seconds is not None:
+        opts = DetectorOptions(**{**opts.__dict__, "swing_seconds": float(swing_seconds)})
+    if speed is not None and not speed > 0:
+        raise StationError(f"replay: speed must be > 0 (times real time), found {speed}")
+    stop_event = stop_event or threading.Event()
+    status_stream, result_stream = _streams(status_stream, result_stream)
+    status = StatusLine(status_stream)
+    viz = _open_viz(rerun_mode, rerun_target, path.with_suffix(".replay.rrd"))
+    status.message(f"replaying {path} ({len(rec.series)} samples"
+                   f"{'' if rec.complete else ', unfinished file'}); Rerun: {viz.note}")
+    out = Path(fits_out) if fits_out is not None else None
+    pipe = Pipeline(rec.rig, None, SwingDetector(opts, marks), viz, out, status, result_stream, model)
+    s = rec.series
+    order = np.argsort(s.t, kind="stable")
+    t_all, t_acq_all, y_all = s.t[order].tolist(), s.t_acq[order].tolist(), s.y[order].tolist()
+    seq_all = s.meta.get("seq") or [None] * len(s)
+    seq_all = [seq_all[i] for i in order]
+    wall0 = time.monotonic()
+    reason = STOP_END
+    chunk = 64
+    i = 0
+    n = len(t_all)
+    while i < n:
+        if stop_event.is_set():
+            reason = STOP_REQUESTED
+            break
+        j = min(n, i + chunk)
+        if speed is not None:
+            due = wall0 + (t_all[i] - t_all[0]) / speed
+            wait = due - time.monotonic()
+            if wait > 0 and stop_event.wait(wait):
+                reason = STOP_REQUESTED
+                break
+            # take only the samples that are due by now (at least one)
+            now_t = t_all[0] + (time.monotonic() - wall0) * speed
+            j = i + 1
+            while j < n and t_all[j] <= now_t:
+                j += 1
+        pipe.process([ImuSample(seq_all[k], t_acq_all[k], t_all[k], tuple(y_all[k])) for k in range(i, j)])
+        i = j
+        now = time.monotonic()
+        pipe.tick(now)
+        status.update(pipe.status_text(rec.counts, now), now)
+    status.clear()
+    pipe.finish()
+    viz.close()
+    summary = LiveSummary(path, out if out is not None and out.exists() else None)
+    summary.samples = pipe.samples
+    summary.counts = dict(rec.counts)
+    summary.swings = list(pipe.entries)
+    summary.stop_reason = reason
+    summary.viz_note = viz.note
+    return summary

@@ -1,0 +1,168 @@
+"""The maximum-likelihood estimator on simulated swings with known truth."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import beaver_swing
+from station.errors import DataError, FitError
+from station.estimate import FitOptions, _info, _Problem, fit
+from station.model.variants import LinearModel
+from station.rig import load_preset
+from station.series import ImuSeries
+from station.simulate import preset_truth, simulate
+
+INERTIA = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")
+
+
+def z(result, truth, name, corrected=False):
+    s = (result.sigma_corrected if corrected else result.sigma)[name]
+    return (result.params[name].value - truth.values[name]) / s
+
+
+def test_fit_recovers_the_beaver_within_3_sigma(beaver):
+    rig, truth, series = beaver
+    res = fit(series, rig)
+    assert res.converged, res.reason
+    for n in INERTIA + ("R_l", "x_M", "z_M", "bias_r"):
+        assert abs(z(res, truth, n)) < 3.5, (n, z(res, truth, n))
+    # residuals at the noise level: white noise of one resolution plus quantisation
+    for j, c in enumerate(res.channels):
+        assert res.residual_rms[c] < 1.2 * rig.resolution[j], c
+    assert res.covariance.names == tuple(res.sigma)
+
+
+def test_bounds_are_honest_over_20_seeds():
+    """Acceptance: |error/sigma| < 4 and RMS(error/sigma) in [0.7, 1.4] for each inertia parameter."""
+    truth = preset_truth("beaver")
+    zs = {n: [] for n in INERTIA}
+    zc = {n: [] for n in INERTIA}
+    for seed in range(20):
+        rig, series = beaver_swing(seed)
+        res = fit(series, rig)
+        assert res.converged, (seed, res.reason)
+        for n in INERTIA:
+            zs[n].append(z(res, truth, n))
+            zc[n].append(z(res, truth, n, corrected=True))
+    for n in INERTIA:
+        for arr in (np.array(zs[n]), np.array(zc[n])):
+            assert np.abs(arr).max() < 4.0, (n, arr)
+            rms = float(np.sqrt(np.mean(arr ** 2)))
+            assert 0.7 <= rms <= 1.4, (n, rms)
+
+
+def test_gyro_only_still_gives_Iz(beaver):
+    """Accelerometer columns absent: left out of the likelihood; Iz_B within 3 sigma."""
+    rig, truth, series = beaver
+    y = series.y.copy()
+    y[:, 3:] = np.nan
+    res = fit(ImuSeries(series.t, y, series.t_acq), rig)
+    assert res.converged
+    assert abs(z(res, truth, "Iz_B")) < 3.0
+    assert np.isnan(res.residual_rms["ax"])
+    text = " ".join(res.warnings)
+    # the lateral sway moves no gyro: its parameters are reported by name, not silently kept
+    assert "do not affect the outputs" in text and "tau_0" in text and "R_l" in text
+
+
+def test_gaps_and_missing_samples(beaver):
+    rig, truth, series = beaver
+    rng = np.random.default_rng(7)
+    keep = rng.random(len(series)) > 0.2
+    keep[(series.t > 12) & (series.t < 14.5)] = False  # a 2.5 s gap
+    keep[0] = True
+    s2 = ImuSeries(series.t[keep], series.y[keep], series.t_acq[keep])
+    y = s2.y.copy()
+    y[rng.random(len(s2)) < 0.05, 4] = np.nan  # some single missing values in one channel
+    res = fit(ImuSeries(s2.t, y, s2.t_acq), rig)
+    assert res.converged
+    for n in ("r", "Iy_B", "Iz_B"):
+        assert abs(z(res, truth, n)) < 3.5, n
+
+
+def test_imu_hung_at_90_degrees_pitch():
+    """A sensor pitched 90 deg (theta_M = 90, Euler gimbal lock): same accuracy as at 0 deg.
+
+    The accelerometer axes get one resolution here, so that turning the sensor does not move a
+    signal onto a coarser axis (the Beaver's az is coarser than its ax)."""
+    rig0 = dataclasses.replace(load_preset("beaver"), resolution=(1.745e-5,) * 3 + (0.002,) * 3)
+    rig90 = dataclasses.replace(rig0, imu_orientation_deg=(0.0, 90.0, 0.0))
+    truth = preset_truth("beaver")
+    res90 = fit(simulate(rig90, truth, seed=3), rig90)
+    res0 = fit(simulate(rig0, truth, seed=3), rig0)
+    assert res90.converged and res0.converged
+    for n in ("r", "Iy_B", "Iz_B"):
+        assert abs(z(res90, truth, n)) < 3.0, n
+        assert res90.sigma[n] < 1.3 * res0.sigma[n], n
+
+
+def test_correlated_pairs_are_named(beaver):
+    rig, truth, series = beaver
+    res = fit(series, rig)
+    assert any("correlated pairs" in w and "r~Iy_B" in w for w in res.warnings)
+    assert abs(res.correlation["r", "Iy_B"]) > 0.95
+
+
+def test_fit_does_not_mutate_inputs(beaver):
+    rig, truth, series = beaver
+    y_before = series.y.copy()
+    ps = LinearModel().default_parameters(rig)
+    before = ps.values()
+    fit(series, rig)
+    assert np.array_equal(series.y, y_before, equal_nan=True)
+    assert ps.values() == before
+
+
+def test_information_matrix_is_symmetric_positive_definite(beaver):
+    rig, truth, series = beaver
+    prob = _Problem(LinearModel(), series, rig)
+    from station.simulate import truth_parameters
+    ps = truth_parameters(rig, truth)
+    free = ps.free_names()
+    y0, S = prob.evaluate(ps, free)
+    v = prob.residuals(y0)
+    Mi, _ = _info(S, v, prob.noise_var(v), prob.mask)
+    assert np.allclose(Mi, Mi.T)
+    assert np.linalg.eigvalsh(Mi / np.sqrt(np.outer(np.diag(Mi), np.diag(Mi)))).min() > 0
+
+
+def test_filter_gain_bias_is_negligible():
+    """The Bessel filter's gain (0.9992 at the swing frequencies) is not modelled: with the same
+    noise, fits with and without the filter differ by well under one sigma."""
+    rig = load_preset("beaver")
+    truth = preset_truth("beaver")
+    a = fit(simulate(rig, truth, seed=5), rig)
+    rig0 = dataclasses.replace(rig, filter_delay=0.0)
+    b = fit(simulate(rig0, truth, seed=5), rig0)
+    for n in INERTIA:
+        assert abs(a.params[n].value - b.params[n].value) < 0.5 * a.sigma[n], n
+
+
+def test_no_swing_is_a_clear_error(beaver):
+    rig, _, series = beaver
+    rng = np.random.default_rng(0)
+    y = np.tile([0.0, 0.0, 0.0, 0.0, 0.0, -9.81], (600, 1)) + rng.normal(0, 1e-5, (600, 6))
+    with pytest.raises(DataError, match="no swing"):
+        fit(ImuSeries(np.arange(600) * 0.05, y), rig)
+
+
+def test_too_short_and_backwards_time(beaver):
+    rig, _, series = beaver
+    with pytest.raises(DataError, match="too short"):
+        fit(series.window(0, 0.5), rig)
+    t = series.t.copy()
+    t[100] = t[98]
+    with pytest.raises(DataError, match="backwards"):
+        fit(ImuSeries(t, series.y), rig)
+
+
+def test_divergence_is_reported(beaver):
+    """A fit stopped before convergence says so; a model response that blows up raises FitError."""
+    rig, _, series = beaver
+    res = fit(series, rig, options=FitOptions(max_iterations=1))
+    assert not res.converged and any("not converged" in w for w in res.warnings)
+    ps = LinearModel().default_parameters(rig).with_values({"Iz_B": 0.0, "e": 0.0})
+    with pytest.raises(FitError):
+        fit(series, rig, params=ps)

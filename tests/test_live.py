@@ -1,0 +1,155 @@
+"""End to end: sim:// device -> `station record` -> MCAP -> swings -> fits -> .rrd and .fits.json;
+replay reproduces the fits bit for bit; fit_to_json's derived angles; list; the status line."""
+from __future__ import annotations
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from station import results_io
+from station.cli_live import standalone_cli
+from station.live import StatusLine, run_replay
+from station.recording import read_recording
+from station.rig import load_preset
+from station.simulate import preset_truth
+from station.viz import read_rrd
+
+URL = "sim://beaver?speed=max&seed=3&seconds=41"
+SECONDS = 40.0
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    d = tmp_path_factory.mktemp("live")
+    out, rrd = d / "swing.mcap", d / "swing.rrd"
+    result = CliRunner().invoke(standalone_cli, [
+        "record", "--port", URL, "--seconds", str(SECONDS), "--rerun", "save", "--rerun-target", str(rrd),
+        "--out", str(out), "--load-condition", "A", "--pitch-attitude", "0"])
+    assert result.exit_code == 0, result.output + result.stderr
+    return out, rrd, result
+
+
+def test_the_recording_holds_the_swing_with_its_metadata(recorded):
+    out, _, _ = recorded
+    rec = read_recording(out)
+    assert rec.complete
+    assert len(rec.series) == int(SECONDS * 20) + 1
+    assert rec.counts == {"bad": 0, "lost": 0, "duplicates": 0, "samples": len(rec.series)}
+    info = rec.metadata["station.recording"]
+    assert info["load_condition"] == "A" and info["pitch_attitude_deg"] == "0.0"
+    assert info["driver"] == "line" and info["port"] == URL
+
+
+def test_the_fit_is_within_three_sigma_of_the_truth(recorded):
+    out, _, result = recorded
+    entries = results_io.read_fits(results_io.fits_path(out))
+    assert [e["status"] for e in entries] == ["fitted"]
+    e = entries[0]
+    assert e["t_start"] == 0.0 and e["reason"] == "stopped" and e["samples"] == int(SECONDS * 20) + 1
+    fit = e["fit"]
+    assert fit["converged"]
+    truth = preset_truth("beaver").values
+    for name in ("Iy_B", "Iz_B", "r"):
+        p = fit["parameters"][name]
+        assert abs(p["value"] - truth[name]) < 3 * p["sigma"], (name, p, truth[name])
+    assert "swing 0:" in result.stdout and "Iy_B = " in result.stdout
+
+
+def test_the_rrd_holds_signals_residuals_and_convergence(recorded):
+    _, rrd, _ = recorded
+    rows = read_rrd(rrd)
+    for ch in ("rates/p", "rates/q", "rates/r", "forces/az"):
+        assert rows.get(f"signals/{ch}", 0) > 0, ch
+    assert rows.get("fit/0/residuals/q", 0) > 0
+    assert rows.get("fit/0/convergence/cost", 0) > 0
+    assert rows.get("swing/state", 0) > 0
+
+
+def test_replay_reproduces_the_live_fits_bit_for_bit(recorded, tmp_path):
+    out, _, _ = recorded
+    replayed = tmp_path / "replay.fits.json"
+    summary = run_replay(out, fits_out=replayed, status_stream=None, result_stream=None)
+    live = results_io.read_fits(results_io.fits_path(out))
+    again = results_io.read_fits(replayed)
+    assert summary.samples == len(read_recording(out).series)
+    assert again == live   # JSON floats read back exactly: equal values are equal bits
+    for name, p in live[0]["fit"]["parameters"].items():
+        a, b = p["value"], again[0]["fit"]["parameters"][name]["value"]
+        assert (a is None and b is None) or np.float64(a).tobytes() == np.float64(b).tobytes(), name
+
+
+def test_the_replay_command_prints_the_same_result_lines(recorded):
+    out, _, record = recorded
+    result = CliRunner().invoke(standalone_cli, ["replay", str(out), "--rerun", "off"])
+    assert result.exit_code == 0, result.output
+    lines = [l for l in result.stdout.splitlines() if l.startswith("swing ")]
+    assert lines == [l for l in record.stdout.splitlines() if l.startswith("swing ")]
+
+
+def test_replay_applies_enter_marks(recorded, tmp_path):
+    out, _, _ = recorded
+    fits = tmp_path / "enter.fits.json"
+    summary = run_replay(out, marks=[20.0], fits_out=fits, status_stream=None, result_stream=None)
+    [entry] = summary.swings
+    assert entry["reason"] == "enter" and entry["t_end"] == pytest.approx(20.0, abs=0.05)
+    assert entry["t_end"] >= 20.0
+    # a replay of that replay picks the mark up from its .fits.json
+    assert results_io.enter_marks(results_io.read_fits(fits)) == [entry["t_end"]]
+
+
+def test_list_shows_recordings_with_metadata_and_fits(recorded):
+    out, _, _ = recorded
+    result = CliRunner().invoke(standalone_cli, ["list", str(out.parent)])
+    assert result.exit_code == 0, result.output
+    assert f"{out.name}  load A  pitch 0.0 deg" in result.stdout
+    assert "complete" in result.stdout and "swing 0:" in result.stdout
+
+
+def test_fit_to_json_derives_the_imu_angles_in_degrees(recorded):
+    out, _, _ = recorded
+    fit = results_io.read_fits(results_io.fits_path(out))[0]["fit"]
+    ps = fit["parameters"]
+    rho = [ps[n]["value"] for n in results_io.RHO_NAMES]
+    for name, rho_name in zip(results_io.ANGLE_NAMES, ("rho_z_M", "rho_y_M", "rho_x_M")):
+        a = ps[name]
+        assert a["status"] == "derived" and a["unit"] == "deg"
+        # nominal orientation zero: small angles equal the rotation vector's components
+        assert a["value"] == pytest.approx(math.degrees(ps[rho_name]["value"]), abs=0.01)  # to first order
+        assert a["sigma"] == pytest.approx(math.degrees(ps[rho_name]["sigma"]), rel=0.05)
+    assert results_io.imu_angles(rho, load_preset("beaver")) == pytest.approx(
+        [ps[n]["value"] for n in results_io.ANGLE_NAMES])
+    excluded = [p for p in ps.values() if p["status"] in ("fixed", "excluded")]
+    assert excluded and all(p["sigma"] is None for p in excluded)
+    assert fit["residual_rms"]["q"] > 0
+
+
+def test_write_fits_is_atomic_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "x.mcap.fits.json"
+    results_io.write_fits(path, [{"swing": 0}])
+    results_io.write_fits(path, [{"swing": 0}, {"swing": 1}])
+    assert results_io.read_fits(path) == [{"swing": 0}, {"swing": 1}]
+    assert [p.name for p in tmp_path.iterdir()] == ["x.mcap.fits.json"]
+
+
+class _Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_the_status_line_is_rewritten_in_place_on_a_terminal_and_printed_plainly_otherwise():
+    tty = _Tty()
+    s = StatusLine(tty)
+    s.update("one", 0.0)
+    s.update("two", 10.0)
+    s.message("result")
+    assert tty.getvalue() == "\rone\x1b[K\rtwo\x1b[K\r\x1b[Kresult\n"
+    plain = io.StringIO()
+    s = StatusLine(plain)
+    s.update("one", 0.0)
+    s.update("skipped", 1.0)
+    s.update("two", 10.0)
+    assert plain.getvalue() == "one\ntwo\n"
