@@ -42,7 +42,8 @@ from .series import ImuSeries
 from .swings import DetectorOptions, Swing, SwingDetector, SwingEvent
 
 VIZ_INTERVAL = 0.01
-"""[s] samples are sent to Rerun in batches at most this old (10 ms keeps the view within a frame)."""
+"""[s] samples go to Rerun at most this often, as soon as they come when the last batch is older
+(10 ms: a frame of the viewer; the latency stays under it plus the processing time)."""
 FLUSH_INTERVAL = 1.0   # [s] of wall time: the recording is fsynced at least this often
 STATUS_TTY_INTERVAL = 0.25   # [s] between carriage-return updates of the status line on a terminal
 STATUS_LINE_INTERVAL = 5.0   # [s] between plain status lines when the stream is not a terminal
@@ -211,7 +212,7 @@ class Pipeline:
         self._viz_t: list[float] = []
         self._viz_y: list[tuple] = []
         self._viz_arrivals: list[tuple[float, int]] = []
-        self._viz_due: float | None = None
+        self._viz_last = -math.inf
         self._wall_start = time.monotonic()
         self._rate_marks: deque[tuple[float, int]] = deque()
         self._flushed_at = time.monotonic()
@@ -253,9 +254,6 @@ class Pipeline:
             for event in self.detector.feed(s.t, values):
                 self._on_event(event)
         if self.samples > n0:
-            now = time.monotonic()
-            if self._viz_due is None:
-                self._viz_due = now + VIZ_INTERVAL
             if arrived is not None:
                 self._viz_arrivals.append((arrived, self.samples - n0))
         return ok
@@ -302,8 +300,8 @@ class Pipeline:
     def tick(self, now: float | None = None, force_viz: bool = False) -> None:
         """Send due samples to Rerun, collect finished fits, fsync the recording when a second is up."""
         now = time.monotonic() if now is None else now
-        if self._viz_t and (force_viz or self._viz_due is None or now >= self._viz_due):
-            self.flush_viz()
+        if self._viz_t and (force_viz or now >= self._viz_last + VIZ_INTERVAL):
+            self.flush_viz(now)
         self.collect_fits()
         if self.writer is not None and self.writer.samples > self._flushed_samples \
                 and now - self._flushed_at >= FLUSH_INTERVAL:
@@ -311,13 +309,18 @@ class Pipeline:
             self._flushed_at = now
             self._flushed_samples = self.writer.samples
 
-    def flush_viz(self) -> None:
+    def viz_wait(self, now: float) -> float:
+        """How long the driver may sleep before samples are due in Rerun [s] (inf: none waiting)."""
+        return max(0.0, self._viz_last + VIZ_INTERVAL - now) if self._viz_t else math.inf
+
+    def flush_viz(self, now: float | None = None) -> None:
+        """Send the samples taken since the last batch to Rerun."""
+        self._viz_last = time.monotonic() if now is None else now
         if not self._viz_t:
             return
         t = np.array(self._viz_t, dtype=float)
         y = np.array(self._viz_y, dtype=float).reshape(t.size, 6)
         self._viz_t, self._viz_y = [], []
-        self._viz_due = None
         self.viz.log_samples(t, y)
         if self.latency_log is not None:
             logged = time.monotonic()
@@ -465,7 +468,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
                 reason = STOP_REQUESTED
                 break
             try:
-                items = [q.get(timeout=QUEUE_WAIT)]
+                items = [q.get(timeout=min(QUEUE_WAIT, pipe.viz_wait(time.monotonic())))]
             except queue.Empty:
                 items = []
             while True:
