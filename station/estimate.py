@@ -31,14 +31,14 @@ S_k = Im y / h, h = 1e-30 x scale), so there is no subtractive error and no step
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .errors import DataError, FitError
 from .fitresult import FitResult, Iteration, LabelledMatrix
 from .model.variants import Grid, batch, get_variant
-from .params import EXCLUDED, FREE, ParameterSet
+from .params import EXCLUDED, Parameter, ParameterSet
 from .rig import Rig
 from .series import CHANNELS, ImuSeries
 
@@ -178,8 +178,9 @@ def _pinv(Mi: np.ndarray, threshold: float, names: list[str]):
     return inv / np.outer(d, d), dropped
 
 
-def _coloured_correction(S, v, R, mask, cov):
-    """Covariance corrected for coloured residuals (Morelli & Klein), via FFT convolutions.
+def _coloured_middle(S, v, R, mask):
+    """Middle term sum_j (1/R_j^2) S_j^T T(rho_j) S_j of the coloured-residual covariance
+    Cov_c = Mi^+ [middle] Mi^+ (Morelli & Klein), via FFT convolutions.
 
     The residual autocorrelation of each channel is used up to a lag L (its correlation length:
     four times the first lag where |rho(k)/rho(0)| < 2/sqrt(N), at most N/4) with Bartlett weights
@@ -208,8 +209,165 @@ def _coloured_correction(S, v, R, mask, cov):
         m = 1 << int(np.ceil(np.log2(N + 2 * L + 1)))
         TS = np.fft.irfft(np.fft.rfft(Sj, m, axis=1) * np.fft.rfft(kern, m)[None], m, axis=1)[:, L:L + N]
         mid += (Sj @ TS.T) / R[j] ** 2
-    mid = 0.5 * (mid + mid.T)
-    return cov @ mid @ cov
+    return 0.5 * (mid + mid.T)
+
+
+class _Swing:
+    """One swing in a (possibly joint) fit: its problem, local parameter set and name map.
+
+    local names are the variant's own (r, sigma_0, ...); global names are the same for parameters
+    shared by every swing of a joint fit and suffixed '#k' for swing k's own parameters.
+    """
+
+    def __init__(self, prob: _Problem, local: ParameterSet, to_global: dict[str, str]):
+        self.prob = prob
+        self.local = local
+        self.to_global = to_global
+
+    def evaluate(self, gps: ParameterSet, free: list[str], sens: bool = True):
+        """y0 (N,6) and sensitivities (len(free), N, 6) to the global free parameters."""
+        ps = self.local.with_values({n: gps[g].value for n, g in self.to_global.items()})
+        lfree = [n for n, g in self.to_global.items() if g in free]
+        y0, S_local = self.prob.evaluate(ps, lfree, sens)
+        if not sens:
+            return y0, None
+        S = np.zeros((len(free),) + y0.shape)
+        for k, n in enumerate(lfree):
+            S[free.index(self.to_global[n])] = S_local[k]
+        return y0, S
+
+
+def _solve(swings: list[_Swing], gps: ParameterSet, opts: FitOptions, progress):
+    """The modified Gauss-Newton iterations on the summed likelihood of every swing."""
+    warnings: list[str] = []
+    free = gps.free_names()
+
+    def evaluate_all(ps, sens=True):
+        out = [sw.evaluate(ps, free, sens) for sw in swings]
+        return [o[0] for o in out], [o[1] for o in out]
+
+    def residuals(ys):
+        return [sw.prob.residuals(y) for sw, y in zip(swings, ys)]
+
+    def cost(vs):
+        return sum(sw.prob.cost(v) for sw, v in zip(swings, vs))
+
+    def info(Ss, vs):
+        Mi, g = 0.0, 0.0
+        for sw, S, v in zip(swings, Ss, vs):
+            m, gg = _info(S, v, sw.prob.noise_var(v), sw.prob.mask)
+            Mi, g = Mi + m, g + gg
+        return Mi, g
+
+    ys, Ss = evaluate_all(gps)
+    # parameters that do not affect the outputs leave the fit, by name
+    influence = sum(np.sqrt((S ** 2 * sw.prob.mask[None]).sum(axis=(1, 2))) for sw, S in zip(swings, Ss))
+    none = [n for n, s in zip(free, influence) if not np.isfinite(s) or s == 0.0]
+    if none:
+        warnings.append("parameters that do not affect the outputs (excluded): " + ", ".join(none))
+        for n in none:
+            gps = gps.with_status(n, EXCLUDED, "does not affect the measured outputs")
+        keep = [i for i, n in enumerate(free) if n not in none]
+        free = [free[i] for i in keep]
+        Ss = [S[keep] for S in Ss]
+    if not free:
+        raise FitError("no free parameter affects the measured outputs")
+
+    vs = residuals(ys)
+    J = cost(vs)
+    history = [Iteration(J, float("nan"), {n: gps[n].value for n in free})]
+    converged, reason = False, "maximum iterations reached"
+    N_total = float(sum(sw.prob.n_ch.sum() for sw in swings))
+    for _ in range(opts.max_iterations):
+        Mi, g = info(Ss, vs)
+        Minv, _ = _pinv(Mi, opts.svd_threshold, free)
+        dp = Minv @ g
+        decrement = float(g @ dp)
+        sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
+        p_old = np.array([gps[n].value for n in free])
+        lo = np.array([gps[n].bounds[0] for n in free])
+        hi = np.array([gps[n].bounds[1] for n in free])
+        accepted = False
+        for cand in _steps(Mi, g, opts.svd_threshold):
+            p_new = np.clip(p_old + cand, lo, hi)
+            trial = gps.with_values(dict(zip(free, p_new)))
+            try:
+                y_try, _ = evaluate_all(trial, sens=False)
+            except FitError:
+                continue
+            v_try = residuals(y_try)
+            J_try = cost(v_try)
+            if np.isfinite(J_try) and J_try < J:
+                accepted = True
+                break
+        if not accepted:
+            if float(np.max(np.abs(dp) / sig)) < 10 * opts.step_tol or decrement < 1e3 * opts.grad_tol:
+                converged, reason = True, "at the optimum (no further decrease of the cost)"
+            else:
+                reason = "the line search found no decrease of the cost: the fit diverged"
+            break
+        step = float(np.max(np.abs(p_new - p_old) / sig))
+        dJ = J - J_try
+        gps, J, vs = trial, J_try, v_try
+        history.append(Iteration(J, step, {n: gps[n].value for n in free}))
+        if progress is not None:
+            progress(history[-1])
+        ys, Ss = evaluate_all(gps)
+        vs = residuals(ys)
+        rel = abs(dJ) / max(abs(J), N_total)
+        if ((rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol
+                or decrement < opts.grad_tol):
+            converged, reason = True, "cost change, parameter step or gradient below tolerance"
+            break
+
+    Mi, _ = info(Ss, vs)
+    cov, dropped = _pinv(Mi, opts.svd_threshold, free)
+    mid = sum(_coloured_middle(S, v, sw.prob.noise_var(v), sw.prob.mask) for sw, S, v in zip(swings, Ss, vs))
+    cov_c = cov @ mid @ cov
+    if dropped:
+        warnings.append("combinations not identifiable from these data (dropped): " + "; ".join(dropped))
+    if not converged:
+        warnings.append(f"not converged: {reason}")
+    return gps, free, ys, vs, cov, cov_c, dropped, history, converged, reason, warnings
+
+
+def _result(sw: _Swing, model: str, gps, free, y0, v, cov, cov_c, dropped, history, converged, reason,
+            warnings, opts: FitOptions) -> FitResult:
+    """One swing's FitResult, in its local names, from the (joint) solution."""
+    prob = sw.prob
+    to_local = {g: n for n, g in sw.to_global.items()}
+    idx = [i for i, g in enumerate(free) if g in to_local]
+    names = tuple(to_local[free[i]] for i in idx)
+    sub = cov[np.ix_(idx, idx)]
+    sub_c = cov_c[np.ix_(idx, idx)]
+    ps = sw.local.with_values({n: gps[g].value for n, g in sw.to_global.items()})
+    for n, g in sw.to_global.items():
+        if gps[g].status != ps[n].status:
+            ps = ps.with_status(n, gps[g].status, gps[g].reason)
+    sigma = dict(zip(names, np.sqrt(np.maximum(np.diag(sub), 0.0))))
+    sigma_c = dict(zip(names, np.sqrt(np.maximum(np.diag(sub_c), 0.0))))
+    dsd = np.sqrt(np.maximum(np.diag(sub), 1e-300))
+    corr = sub / np.outer(dsd, dsd)
+    warnings = list(warnings)
+    pairs = [(names[a], names[b], corr[a, b]) for a in range(len(names)) for b in range(a + 1, len(names))
+             if abs(corr[a, b]) > opts.correlation_warning]
+    if pairs:
+        warnings.insert(1 if warnings and warnings[0].startswith("parameters that") else 0,
+                        "correlated pairs (|rho| > %.2f): " % opts.correlation_warning
+                        + ", ".join(f"{a}~{b} ({c:+.3f})" for a, b, c in pairs))
+    R = prob.noise_var(v)
+    resid = np.where(prob.mask, v, np.nan)
+    rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")
+           for j, c in enumerate(CHANNELS)}
+    noise = {c: float(np.sqrt(R[j])) if np.isfinite(R[j]) else float("nan") for j, c in enumerate(CHANNELS)}
+    hist = [Iteration(h.cost, h.step, {to_local[g]: x for g, x in h.values.items() if g in to_local})
+            for h in history]
+    return FitResult(
+        model=model, converged=converged, reason=reason, iterations=len(history) - 1, params=ps,
+        sigma=sigma, sigma_corrected=sigma_c, covariance=LabelledMatrix(names, sub),
+        correlation=LabelledMatrix(names, corr), history=hist, t=prob.t.copy(),
+        y_meas=prob.y.copy(), y_model=np.where(prob.mask, y0, np.nan), residuals=resid,
+        noise_std=noise, residual_rms=rms, dropped=list(dropped), warnings=warnings)
 
 
 def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,
@@ -222,109 +380,41 @@ def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet
     params : start values and statuses; default: station.start.start_parameters from rig and data
     progress : optional callable(Iteration) called after each iteration
     """
+    return fit_joint([(series, rig)], model, shared=(), params=None if params is None else [params],
+                     options=options, progress=progress)[0]
+
+
+def fit_joint(swings, model: str = "linear", shared=("r", "e", "Iy_B", "Iz_B", "Iyz_B"),
+              params: list[ParameterSet] | None = None, options: FitOptions | None = None,
+              progress=None) -> list[FitResult]:
+    """Fit several swings jointly: `shared` parameters are common, every other one is per swing.
+
+    swings : sequence of (ImuSeries, Rig), e.g. several swings of one load condition and attitude
+    shared : parameter names estimated once for all swings (default: the inertia characteristics);
+             each swing keeps its own initial state, IMU orientation, biases, damping, ...
+    Returns one FitResult per swing in the variant's own names; shared parameters carry the joint
+    estimate and sigma in every one of them. With one swing this is `fit`.
+    """
     from .start import start_parameters
 
     opts = options or FitOptions()
-    check_series(series)
     mdl = get_variant(model)
-    prob = _Problem(mdl, series, rig)
-    ps = params if params is not None else start_parameters(mdl, rig, series, prob.grid)
-    warnings: list[str] = []
-
-    free = ps.free_names()
-    y0, S = prob.evaluate(ps, free)
-    # parameters that do not affect the outputs leave the fit, by name
-    influence = np.sqrt((S ** 2 * prob.mask[None]).sum(axis=(1, 2)))
-    none = [n for n, s in zip(free, influence) if not np.isfinite(s) or s == 0.0]
-    if none:
-        warnings.append("parameters that do not affect the outputs (excluded): " + ", ".join(none))
-        for n in none:
-            ps = ps.with_status(n, EXCLUDED, "does not affect the measured outputs")
-        keep = [i for i, n in enumerate(free) if n not in none]
-        free = [free[i] for i in keep]
-        S = S[keep]
-    if not free:
-        raise FitError("no free parameter affects the measured outputs")
-
-    v = prob.residuals(y0)
-    J = prob.cost(v)
-    history = [Iteration(J, float("nan"), {n: ps[n].value for n in free})]
-    converged, reason = False, "maximum iterations reached"
-    N_total = float(prob.n_ch.sum())
-    it = 0
-    for it in range(1, opts.max_iterations + 1):
-        R = prob.noise_var(v)
-        Mi, g = _info(S, v, R, prob.mask)
-        Minv, _ = _pinv(Mi, opts.svd_threshold, free)
-        dp = Minv @ g
-        decrement = float(g @ dp)
-        sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
-        p_old = np.array([ps[n].value for n in free])
-        lo = np.array([ps[n].bounds[0] for n in free])
-        hi = np.array([ps[n].bounds[1] for n in free])
-        accepted = False
-        for cand in _steps(Mi, g, opts.svd_threshold):
-            p_new = np.clip(p_old + cand, lo, hi)
-            trial = ps.with_values(dict(zip(free, p_new)))
-            try:
-                y_try, _ = prob.evaluate(trial, free, sens=False)
-            except FitError:
-                continue
-            v_try = prob.residuals(y_try)
-            J_try = prob.cost(v_try)
-            if np.isfinite(J_try) and J_try < J:
-                accepted = True
-                break
-        full_step = float(np.max(np.abs(dp) / sig))
-        if not accepted:
-            if full_step < 10 * opts.step_tol or decrement < 1e3 * opts.grad_tol:
-                converged, reason = True, "at the optimum (no further decrease of the cost)"
-            else:
-                reason = "the line search found no decrease of the cost: the fit diverged"
-            break
-        step = float(np.max(np.abs(p_new - p_old) / sig))
-        dJ = J - J_try
-        ps, J, v = trial, J_try, v_try
-        history.append(Iteration(J, step, {n: ps[n].value for n in free}))
-        if progress is not None:
-            progress(history[-1])
-        rel = abs(dJ) / max(abs(J), N_total)
-        if ((rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol
-                or decrement < opts.grad_tol):
-            converged, reason = True, "cost change, parameter step or gradient below tolerance"
-            y0, S = prob.evaluate(ps, free)
-            break
-        y0, S = prob.evaluate(ps, free)
-        v = prob.residuals(y0)
-    else:
-        y0, S = prob.evaluate(ps, free)
-
-    v = prob.residuals(y0)
-    R = prob.noise_var(v)
-    Mi, _ = _info(S, v, R, prob.mask)
-    cov, dropped = _pinv(Mi, opts.svd_threshold, free)
-    cov_c = _coloured_correction(S, v, R, prob.mask, cov)
-    sigma = dict(zip(free, np.sqrt(np.maximum(np.diag(cov), 0.0))))
-    sigma_c = dict(zip(free, np.sqrt(np.maximum(np.diag(cov_c), 0.0))))
-    dsd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-    corr = cov / np.outer(dsd, dsd)
-    names = tuple(free)
-    pairs = [(names[a], names[b], corr[a, b]) for a in range(len(names)) for b in range(a + 1, len(names))
-             if abs(corr[a, b]) > opts.correlation_warning]
-    if pairs:
-        warnings.append("correlated pairs (|rho| > %.2f): " % opts.correlation_warning
-                        + ", ".join(f"{a}~{b} ({c:+.3f})" for a, b, c in pairs))
-    if dropped:
-        warnings.append("combinations not identifiable from these data (dropped): " + "; ".join(dropped))
-    if not converged:
-        warnings.append(f"not converged: {reason}")
-    resid = np.where(prob.mask, v, np.nan)
-    rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")
-           for j, c in enumerate(CHANNELS)}
-    noise = {c: float(np.sqrt(R[j])) if np.isfinite(R[j]) else float("nan") for j, c in enumerate(CHANNELS)}
-    return FitResult(
-        model=model, converged=converged, reason=reason, iterations=len(history) - 1, params=ps,
-        sigma=sigma, sigma_corrected=sigma_c, covariance=LabelledMatrix(names, cov),
-        correlation=LabelledMatrix(names, corr), history=history, t=series.t.copy(),
-        y_meas=series.y.copy(), y_model=np.where(prob.mask, y0, np.nan), residuals=resid,
-        noise_std=noise, residual_rms=rms, dropped=dropped, warnings=warnings)
+    shared = tuple(shared)
+    items: list[_Swing] = []
+    gparams: dict[str, Parameter] = {}
+    for k, (series, rig) in enumerate(swings):
+        check_series(series)
+        prob = _Problem(mdl, series, rig)
+        local = params[k] if params is not None else start_parameters(mdl, rig, series, prob.grid)
+        to_global = {}
+        for p in local:
+            g = p.name if (len(swings) == 1 or p.name in shared) else f"{p.name}#{k}"
+            to_global[p.name] = g
+            if g not in gparams:
+                gparams[g] = replace(p, name=g)
+        items.append(_Swing(prob, local, to_global))
+    gps = ParameterSet(gparams.values())
+    sol = _solve(items, gps, opts, progress)
+    gps, free, ys, vs, cov, cov_c, dropped, history, converged, reason, warnings = sol
+    return [_result(sw, model, gps, free, y, v, cov, cov_c, dropped, history, converged, reason,
+                    warnings, opts) for sw, y, v in zip(items, ys, vs)]

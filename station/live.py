@@ -27,14 +27,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
 from drivers.sample import ImuSample
-from .errors import DeviceError, StationError
+from .errors import DeviceError, RecordingError, StationError
 from .recording import RecordingWriter, read_recording
 from .results_io import enter_marks, fits_path, fit_to_json, read_fits, swing_entry, write_fits
 from .rig import Rig
@@ -386,6 +386,11 @@ def _counts(stats, rejected: int) -> dict[str, int]:
             "duplicates": stats.duplicates}
 
 
+def _detector_options(options: DetectorOptions | None, swing_seconds: float | None) -> DetectorOptions:
+    opts = options or DetectorOptions()
+    return opts if swing_seconds is None else replace(opts, swing_seconds=float(swing_seconds))
+
+
 def _streams(status, results):
     """The streams asked for; "stderr"/"stdout" (the defaults) are looked up now, not at import."""
     return (sys.stderr if status == "stderr" else status, sys.stdout if results == "stdout" else results)
@@ -428,9 +433,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     from drivers.serial_port import Reader, make_decoder, open_port
 
     out_path = Path(out_path)
-    opts = detector_options or DetectorOptions()
-    if swing_seconds is not None:
-        opts = DetectorOptions(**{**opts.__dict__, "swing_seconds": float(swing_seconds)})
+    opts = _detector_options(detector_options, swing_seconds)
     stop_event = stop_event or threading.Event()
     meta = {"driver": driver, "port": port_or_url, "source": "station record", **(metadata or {})}
     decoder = make_decoder(driver, rig.filter_delay)
@@ -438,17 +441,23 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     if driver == "mavlink":
         from drivers.mavlink import request_interval_message
         send_first = request_interval_message(20.0)
+    if out_path.exists():
+        raise RecordingError(f"{out_path}: already exists; recordings are never overwritten")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     port = open_port(port_or_url, baud)
     status_stream, result_stream = _streams(status_stream, result_stream)
     status = StatusLine(status_stream)
     try:
-        writer = RecordingWriter(out_path, rig, meta)
+        viz = _open_viz(rerun_mode, rerun_target, out_path.with_suffix(".rrd"))
+        try:
+            writer = RecordingWriter(out_path, rig, meta)
+        except BaseException:
+            viz.close()
+            raise
     except BaseException:
         port.close()
         raise
     fits_out = fits_path(out_path)
-    viz = _open_viz(rerun_mode, rerun_target, out_path.with_suffix(".rrd"))
     status.message(f"recording {out_path} from {port_or_url} ({driver}); Rerun: {viz.note}")
     if enter_events is not None:
         status.message("press Enter to end a swing, Ctrl-C to stop")
@@ -551,9 +560,7 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
     if marks is None:
         live_fits = fits_path(path)
         marks = enter_marks(read_fits(live_fits)) if live_fits.exists() else []
-    opts = detector_options or DetectorOptions()
-    if swing_seconds is not None:
-        opts = DetectorOptions(**{**opts.__dict__, "swing_seconds": float(swing_seconds)})
+    opts = _detector_options(detector_options, swing_seconds)
     if speed is not None and not speed > 0:
         raise StationError(f"replay: speed must be > 0 (times real time), found {speed}")
     stop_event = stop_event or threading.Event()

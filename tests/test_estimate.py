@@ -166,3 +166,24 @@ def test_divergence_is_reported(beaver):
     ps = LinearModel().default_parameters(rig).with_values({"Iz_B": 0.0, "e": 0.0})
     with pytest.raises(FitError):
         fit(series, rig, params=ps)
+
+
+def test_joint_fit_of_two_swings_shares_the_inertia():
+    """Two swings of one aircraft (different pushes and noise): shared r, e, Iy_B, Iz_B, Iyz_B,
+    each swing its own initial state and biases; the shared sigmas shrink by about 1/sqrt(2)."""
+    from station.estimate import fit_joint
+    rig = load_preset("beaver")
+    truth = preset_truth("beaver")
+    other = dict(truth.values, sigma_0=-0.012, psi_0=-0.025, theta_dot_0=0.008, bias_r=-3e-5)
+    truth2 = dataclasses.replace(truth, values=other)
+    s1 = simulate(rig, truth, seed=11)
+    s2 = simulate(rig, truth2, seed=12)
+    r1, r2 = fit_joint([(s1, rig), (s2, rig)])
+    single = fit(s1, rig)
+    assert r1.converged and r2.converged
+    for n in INERTIA:
+        assert r1.params[n].value == r2.params[n].value
+        assert abs(z(r1, truth, n)) < 3.5, n
+        assert r1.sigma[n] < 0.9 * single.sigma[n], n
+    assert abs(r2.params["bias_r"].value - (-3e-5)) < 3.5 * r2.sigma["bias_r"]
+    assert abs(r1.params["bias_r"].value - 5e-5) < 3.5 * r1.sigma["bias_r"]
