@@ -29,7 +29,7 @@ def baseline(series, rig):
     """The same maximum-likelihood problem solved by scipy's least_squares with FD Jacobian."""
     model = get_variant("linear")
     prob = _Problem(model, series, rig)
-    ps0 = start_parameters(model, rig, series, prob.grid)
+    ps0 = start_parameters(model, rig, series, prob.grid)  # the same start values, timed too
     free = ps0.free_names()
     # weights: a first pass' noise estimate, as the ML relaxation does (one relaxation step)
     x0 = np.array([ps0[n].value for n in free])

@@ -128,7 +128,8 @@ def import_(csv_path, rig_path, maps, out) -> None:
 def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything, max_iterations) -> None:
     """Fit a recording (PATH, or `latest` in recordings/) and print the estimates."""
     from .recording import read_recording
-    from .report import fit_table, fit_to_json
+    from .report import fit_table
+    from .results_io import fit_to_json
     from .rig import load_rig
     rec = read_recording(_recording_path(path))
     rig = load_rig(rig_path) if rig_path else rec.rig

@@ -228,32 +228,3 @@ def _summary_lines(summary) -> None:
     click.echo(f"{summary.samples} samples ({summary.stop_reason}), bad {c.get('bad', 0)}, "
                f"lost {c.get('lost', 0)}, duplicates {c.get('duplicates', 0)}; "
                f"{len(summary.swings)} swings, {fitted} fitted{where}", err=True)
-
-
-@click.group()
-def standalone_cli() -> None:
-    """station acquisition commands (standalone entry point)."""
-
-
-register(standalone_cli)
-
-
-def main(argv: list[str] | None = None) -> None:
-    """Run the acquisition commands alone, printing a StationError as one line (exit code 1)."""
-    try:
-        standalone_cli.main(args=argv, prog_name="station", standalone_mode=False)
-    except click.exceptions.Exit as e:
-        sys.exit(e.exit_code)
-    except click.ClickException as e:
-        e.show()
-        sys.exit(e.exit_code)
-    except click.Abort:
-        click.echo("Aborted!", err=True)
-        sys.exit(1)
-    except StationError as e:
-        click.echo(f"Error: {e}", err=True)
-        sys.exit(1)
-
-
-if __name__ == "__main__":
-    main()

@@ -127,7 +127,9 @@ def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
             "status": p.status,
         }
     params.update(derived_angles(result, rig))
+    from . import __version__
     return {
+        "software_version": __version__,
         "converged": bool(result.converged),
         "iterations": int(result.iterations),
         "model": result.model,

@@ -148,7 +148,11 @@ def initial_state_lsq(model, params: ParameterSet, series: ImuSeries, rig: Rig,
                 col[:, c] -= np.mean(col[mask[:, c], c])
     Amat = np.stack([(col * w * mask).ravel() for col in cols], -1)
     b = (rhs * w * mask).ravel()
-    sol, *_ = np.linalg.lstsq(Amat, b, rcond=1e-10)
+    # column-scaled normal equations, solved by the SVD of the small (k x k) matrix
+    scale = np.linalg.norm(Amat, axis=0)
+    scale[scale == 0] = 1.0
+    An = Amat / scale
+    sol = (np.linalg.pinv(An.T @ An, rcond=1e-12, hermitian=True) @ (An.T @ b)) / scale
     return dict(zip(names + bias_names, map(float, sol)))
 
 

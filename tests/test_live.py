@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from station import results_io
-from station.cli_live import standalone_cli
+from station.cli import cli as standalone_cli
 from station.live import StatusLine, run_replay
 from station.recording import read_recording
 from station.rig import load_preset

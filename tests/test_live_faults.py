@@ -19,7 +19,7 @@ from drivers.lineproto import LineDecoder, encode_line
 from drivers.ptydevice import PtyDevice
 from drivers.sim import SimOptions, build_device
 from station import results_io
-from station.cli_live import standalone_cli
+from station.cli import cli as standalone_cli
 from station.errors import RecordingError
 from station.live import EXIT_DEVICE_GONE, STOP_DEVICE, STOP_SECONDS, run_live
 from station.recording import read_recording
@@ -115,7 +115,7 @@ def test_run_live_reports_the_vanished_device_in_its_summary(tmp_path):
 
 def _record(url: str, out: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "station.cli_live", "record", "--port", url, "--out", str(out), "--rerun", "off"],
+        [sys.executable, "-m", "station.cli", "record", "--port", url, "--out", str(out), "--rerun", "off"],
         cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -192,3 +192,27 @@ def test_an_existing_recording_is_never_overwritten(tmp_path):
                                                  "--out", str(out), "--rerun", "off"])
     assert result.exit_code != 0
     assert out.read_bytes() == b"x"
+
+
+def test_mavlink_asks_for_the_imu_stream_on_open_and_records_highres_imu(tmp_path):
+    from pymavlink.dialects.v20 import common as mavcommon
+
+    mav = mavcommon.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def frame(time_usec: int, gyro_x: float) -> bytes:
+        buf = bytes(mav.highres_imu_encode(time_usec, 0.1, 0.0, -9.8, gyro_x, 0.0, 0.0,
+                                           0, 0, 0, 0, 0, 0, 0, 0).pack(mav))
+        mav.seq = (mav.seq + 1) % 256   # pack does not count
+        return buf
+
+    frames = [frame(round(k * 1e4), 0.01 * k) for k in range(50)]
+    frames.append(frame(round(30e6), 0.0))   # past --seconds: ends the run
+    out = tmp_path / "mav.mcap"
+    with PtyDevice() as dev:
+        summary = run_live(dev.port_name, load_preset("beaver"), driver="mavlink", out_path=out,
+                           seconds=5.0, status_stream=None, result_stream=None,
+                           on_ready=lambda: dev.play(frames))
+        (cmd,) = mavcommon.MAVLink(None).parse_buffer(dev.read(4096))
+    assert cmd.get_type() == "COMMAND_LONG" and cmd.param1 == mavcommon.MAVLINK_MSG_ID_HIGHRES_IMU
+    assert summary.samples == 50
+    assert read_recording(out).metadata["station.recording"]["driver"] == "mavlink"
