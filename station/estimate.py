@@ -141,10 +141,10 @@ class _Problem:
 def _info(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray):
     """Information matrix and gradient for sensitivities S (n,N,6), residuals v (N,6), variances R (6,)."""
     ok = np.isfinite(R)
-    Wt = np.where(ok, 1.0 / np.where(ok, R, 1.0), 0.0)
-    Sm = S * mask[None]
-    Mi = np.einsum("anj,bnj,j->ab", Sm, Sm, Wt)
-    g = np.einsum("anj,nj,j->a", Sm, v, Wt)
+    w = np.where(ok, 1.0 / np.sqrt(np.where(ok, R, 1.0)), 0.0)
+    Sw = (S * (mask * w)[None]).reshape(S.shape[0], -1)
+    Mi = Sw @ Sw.T
+    g = Sw @ (v * w).ravel()
     return Mi, g
 
 

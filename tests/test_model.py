@@ -78,7 +78,7 @@ def test_rest_outputs_are_gravity_only():
 
 
 def test_discretisation_matches_the_independent_integrator():
-    """The estimator's ETD2 recursion vs DOP853 (rtol 1e-11) on the noise-free Beaver swing:
+    """The estimator's ETD3 recursion vs DOP853 (rtol 1e-11) on the noise-free Beaver swing:
     the difference is below 1 % of each channel's resolution."""
     rig = dataclasses.replace(load_preset("beaver"), filter_delay=0.0, resolution=(1e-12,) * 6)
     truth = dataclasses.replace(preset_truth("beaver"), noise_scale=0.0)
@@ -132,3 +132,24 @@ def test_generated_module_has_arms_variant():
     M, K = generated.arms_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0, 0.0)
     M0, K0 = generated.linear_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0)
     assert np.allclose(M, M0) and np.allclose(K, K0)
+
+
+def test_compiled_output_equation_equals_the_reference(beaver):
+    """propagate.observe_kernel (used by the estimator) == LinearModel.observe (numpy reference),
+    complex parts (the complex-step sensitivities) included."""
+    rig, truth, series = beaver
+    m = LinearModel()
+    vals = truth_parameters(rig, truth).values()
+    v = {k: np.full(3, x, dtype=complex) for k, x in vals.items()}
+    v["Iz_B"][1] += 1e-20j
+    v["rho_x_M"][2] += 1e-20j
+    v = batch(v)
+    t = series.t[:200]
+    y_fast = m.outputs(v, t, rig)
+    sy = m.system(v, rig)
+    from station.model.propagate import propagate
+    g = Grid.for_times(t)
+    xs, ws, member = propagate(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, g.h, g.n_steps)
+    y_ref = m.observe(v, sy, xs[member][:, :200], rig)
+    assert np.allclose(y_fast.real, y_ref.real, rtol=0, atol=1e-13)
+    assert np.allclose(y_fast.imag, y_ref.imag, rtol=1e-10, atol=1e-40)

@@ -6,13 +6,15 @@ The state x = [sigma tau psi theta sigma' tau' psi' theta'] obeys eq. (5)
 
 with w the generalized damping forces per unit mass (eq. (4), quadratic, plus optional linear terms).
 On a uniform grid of step h the linear part is integrated exactly (F's matrix exponential) and the
-damping forcing by the second-order exponential time-differencing scheme ETD2 (Cox & Matthews 2002),
-a predictor-corrector in which w varies linearly over the step:
+damping forcing by a third-order exponential multistep predictor-corrector (ETD3): w is interpolated
+quadratically through w_{n-1}, w_n and w_{n+1},
 
-    x*      = Phi x_n + Gam0 w_n
-    x_{n+1} = Phi x_n + Gam0 w_n + Gam1 (w(x*) - w_n)
+    x_{n+1} = Phi x_n + Gam1 w_n + Gam2 (w_{n+1} - w_{n-1})/2 + Gam3 (w_{n+1} - 2 w_n + w_{n-1})
+    Phi = e^{F h},  Gam_k = h phi_k(F h) G      (phi-functions of exponential integrators)
 
-    Phi = e^{F h},  Gam0 = h phi1(F h) G,  Gam1 = h phi2(F h) G
+the predictor taking w_{n+1} ~ 2 w_n - w_{n-1} and the corrector w(x*). Measured against DOP853
+(rtol 1e-11) on the Beaver swing at h = 0.05 s, the largest error is 0.44 % of the q resolution
+(the second-order ETD2 leaves 8 % at h = 0.05 s, a coherent model error worth ~2 sigma on Iz_B).
 
 The recursion is the model: the estimator differentiates it exactly by complex-step (every quantity
 below is complex; the imaginary parts carry the sensitivities), so no finite differences enter the
@@ -55,13 +57,21 @@ def _damping(x, jac, dc, w):
 
 
 @numba.njit(cache=True)
-def _propagate(phi, gam0, gam1, jac, dc, x0, n_steps, xs, ws):
+def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
+    """Third-order exponential multistep predictor-corrector (ETD3).
+
+    The forcing w is interpolated quadratically through w_{n-1}, w_n, w_{n+1}:
+        x_{n+1} = Phi x_n + Gam1 w_n + Gam2 (w_{n+1} - w_{n-1})/2 + Gam3 (w_{n+1} - 2 w_n + w_{n-1})
+    with Gam_k = h phi_k(F h) G; the predictor takes w_{n+1} ~ 2 w_n - w_{n-1}; the first step is ETD2.
+    """
     nb = x0.shape[0]
-    x = np.empty(8, dtype=np.complex128)
-    xp = np.empty(8, dtype=np.complex128)
-    w = np.empty(4, dtype=np.complex128)
-    wp = np.empty(4, dtype=np.complex128)
     for b in range(nb):
+        x = np.empty(8, dtype=np.complex128)
+        xp = np.empty(8, dtype=np.complex128)
+        base = np.empty(8, dtype=np.complex128)
+        w = np.empty(4, dtype=np.complex128)
+        wm = np.empty(4, dtype=np.complex128)
+        wp = np.empty(4, dtype=np.complex128)
         for i in range(8):
             x[i] = x0[b, i]
         for n in range(n_steps + 1):
@@ -72,44 +82,109 @@ def _propagate(phi, gam0, gam1, jac, dc, x0, n_steps, xs, ws):
                 ws[b, n, k] = w[k]
             if n == n_steps:
                 break
+            if n == 0:
+                for k in range(4):
+                    wm[k] = w[k]  # ETD2 start: linear interpolation (Gam3 term uses wm = w)
             for i in range(8):
                 acc = 0j
                 for j in range(8):
                     acc += phi[b, i, j] * x[j]
-                base = acc
                 for k in range(4):
-                    base += gam0[b, i, k] * w[k]
-                xp[i] = base
+                    acc += gam1[b, i, k] * w[k]
+                base[i] = acc
+            # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
+            for k in range(4):
+                wp[k] = 2.0 * w[k] - wm[k]
+            for i in range(8):
+                acc = base[i]
+                for k in range(4):
+                    if n == 0:
+                        acc += gam2[b, i, k] * (wp[k] - w[k])
+                    else:
+                        acc += gam2[b, i, k] * 0.5 * (wp[k] - wm[k]) + gam3[b, i, k] * (wp[k] - 2.0 * w[k] + wm[k])
+                xp[i] = acc
             _damping(xp, jac[b], dc[b], wp)
             for i in range(8):
-                corr = 0j
+                acc = base[i]
                 for k in range(4):
-                    corr += gam1[b, i, k] * (wp[k] - w[k])
-                x[i] = xp[i] + corr
+                    if n == 0:
+                        acc += gam2[b, i, k] * (wp[k] - w[k])
+                    else:
+                        acc += gam2[b, i, k] * 0.5 * (wp[k] - wm[k]) + gam3[b, i, k] * (wp[k] - 2.0 * w[k] + wm[k])
+                x[i] = acc
+            for k in range(4):
+                wm[k] = w[k]
     return xs, ws
 
 
-def discretise(F: np.ndarray, G: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, Gam0, Gam1 for a batch of (F (B,8,8), G (B,8,4)) and step h [s].
+@numba.njit(cache=True)
+def observe_kernel(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
+    """Output equation (6) for states xs (K, N, 8); batch member b reads trajectory member[b].
 
-    One matrix exponential of the block matrix [[F h, G h, 0], [0, 0, I], [0, 0, 0]] (16 x 16)
-    gives e^{Fh} and phi1(Fh) G h, phi2(Fh) G h at once (the phi-functions of exponential
-    integrators, Van Loan's block-triangular construction).
+    The compiled twin of station.model.variants.LinearModel.observe (the numpy reference the
+    simulator uses; a test holds them equal). Returns y (B, N, 6) in F_M [rad/s, m/s^2].
     """
+    nb = member.shape[0]
+    n_s = xs.shape[1]
+    y = np.empty((nb, n_s, 6), dtype=np.complex128)
+    w = np.empty(4, dtype=np.complex128)
+    qdd = np.empty(4, dtype=np.complex128)
+    ob = np.empty(3, dtype=np.complex128)
+    fb = np.empty(3, dtype=np.complex128)
+    for b in range(nb):
+        xm, ym, zm = pos[b, 0], pos[b, 1], pos[b, 2]
+        for n in range(n_s):
+            x = xs[member[b], n]
+            _damping(x, jac[b], dc[b], w)
+            for i in range(4):
+                acc = 0j
+                for j in range(4):
+                    acc += A[b, i, j] * x[j] + Minv[b, i, j] * w[j]
+                qdd[i] = acc
+            ob[0] = 0j
+            ob[1] = x[7]
+            ob[2] = x[6]
+            fb[0] = R_o * qdd[0] + zm * qdd[3] - ym * qdd[2] + g * x[3]
+            fb[1] = -R_l[b] * qdd[1] + xm * qdd[2]
+            fb[2] = -xm * qdd[3] - g
+            for i in range(3):
+                acc_w = bias[b, i]
+                acc_f = bias[b, 3 + i]
+                for j in range(3):
+                    acc_w += c_mb[b, i, j] * ob[j]
+                    acc_f += c_mb[b, i, j] * fb[j]
+                y[b, n, i] = acc_w
+                y[b, n, 3 + i] = acc_f
+    return y
+
+
+def discretise3(F: np.ndarray, G: np.ndarray, h: float):
+    """Phi = e^{Fh} and Gam_k = h phi_k(Fh) G, k = 1..3, from one block exponential (20 x 20)."""
     nb, n, m = G.shape
-    Z = np.zeros((nb, n + 2 * m, n + 2 * m), dtype=np.complex128)
+    Z = np.zeros((nb, n + 3 * m, n + 3 * m), dtype=np.complex128)
     Z[:, :n, :n] = F * h
     Z[:, :n, n:n + m] = G * h
-    Z[:, n:n + m, n + m:] = np.eye(m)
+    Z[:, n:n + m, n + m:n + 2 * m] = np.eye(m)
+    Z[:, n + m:n + 2 * m, n + 2 * m:] = np.eye(m)
     E = scipy.linalg.expm(Z)
-    return E[:, :n, :n], E[:, :n, n:n + m], E[:, :n, n + m:]
+    return E[:, :n, :n], E[:, :n, n:n + m], E[:, :n, n + m:n + 2 * m], E[:, :n, n + 2 * m:]
 
 
 def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the distinct rows of a complex (B, k) array, and each row's index among them."""
-    key = np.concatenate([a.real, a.imag], axis=1)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    return first, inverse.ravel()
+    """Indices of the distinct rows of a (B, k) array (first occurrences, in order) and each row's
+    index among them (B,): batch members that share parameters share the work."""
+    a = np.ascontiguousarray(a)
+    seen: dict[bytes, int] = {}
+    first: list[int] = []
+    inverse = np.empty(a.shape[0], dtype=np.intp)
+    for b in range(a.shape[0]):
+        key = a[b].tobytes()
+        k = seen.get(key)
+        if k is None:
+            k = seen[key] = len(first)
+            first.append(b)
+        inverse[b] = k
+    return np.array(first, dtype=np.intp), inverse
 
 
 def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
@@ -125,9 +200,9 @@ def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
     nb = x0.shape[0]
     if structure is not None:
         su, sinv = unique_rows(structure)
-        phi, gam0, gam1 = (a[sinv] for a in discretise(F[su], G[su], h))
+        phi, gam1, gam2, gam3 = (a[sinv] for a in discretise3(F[su], G[su], h))
     else:
-        phi, gam0, gam1 = discretise(F, G, h)
+        phi, gam1, gam2, gam3 = discretise3(F, G, h)
     if dynamics is not None:
         du, dinv = unique_rows(dynamics)
     else:
@@ -136,6 +211,6 @@ def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
     xs = np.empty((k, n_steps + 1, 8), dtype=np.complex128)
     ws = np.empty((k, n_steps + 1, 4), dtype=np.complex128)
     c = np.ascontiguousarray
-    _propagate(c(phi[du]), c(gam0[du]), c(gam1[du]), c(jac[du], dtype=np.complex128),
+    _propagate3(c(phi[du]), c(gam1[du]), c(gam2[du]), c(gam3[du]), c(jac[du], dtype=np.complex128),
                c(dc[du], dtype=np.complex128), c(x0[du], dtype=np.complex128), int(n_steps), xs, ws)
     return xs, ws, dinv

@@ -28,7 +28,7 @@ from .. import frames
 from ..params import EXCLUDED, FIXED, FREE, Parameter, ParameterSet
 from ..rig import Rig
 from . import generated
-from .propagate import propagate, unique_rows
+from .propagate import observe_kernel, propagate, unique_rows
 
 G0 = 9.80665  # standard gravity [m/s^2]
 
@@ -49,13 +49,12 @@ class Grid:
     n_steps: int
 
     @classmethod
-    def for_times(cls, t: np.ndarray, max_step: float = 0.0125) -> "Grid":
+    def for_times(cls, t: np.ndarray, max_step: float = 0.05) -> "Grid":
         """A grid covering t whose step divides the median sample interval and is at most max_step [s].
 
         Uniformly sampled data then fall on grid nodes exactly; other samples are reached by cubic
-        Hermite interpolation of the state (error ~ (omega h)^4 / 384). The ETD2 error falls as h^2:
-        at 20 samples/s and h = 0.05 s it reaches 8 % of the q resolution on the Beaver swing, a
-        coherent model error that biases the estimates by about 2 sigma; at h = 0.0125 s, 0.5 %.
+        Hermite interpolation of the state (error ~ (omega h)^4 / 384). With the ETD3 integrator the
+        discretisation error at h = 0.05 s is below 0.5 % of the resolution (station.model.propagate).
         """
         dt = np.diff(t)
         med = float(np.median(dt)) if dt.size else max_step
@@ -183,7 +182,7 @@ class LinearModel:
         u = (t - grid.t0) / grid.h
         node = np.rint(u).astype(int)
         if np.all(np.abs(u - node) < 1e-9):
-            x = xs[:, np.clip(node, 0, grid.n_steps)][member]  # samples on grid nodes
+            x = xs[:, np.clip(node, 0, grid.n_steps)]  # samples on grid nodes
         else:
             # cubic Hermite interpolation of the state to the sample times
             xs, ws = xs[member], ws[member]
@@ -197,10 +196,20 @@ class LinearModel:
             nxt = np.minimum(idx + 1, grid.n_steps)
             x = (h00 * xs[:, idx] + h10 * grid.h * xd[:, idx]
                  + h01 * xs[:, nxt] + h11 * grid.h * xd[:, nxt])
-        return self.observe(v, sy, x, rig)
+            member = np.arange(member.size)
+        c = np.ascontiguousarray
+        pos = np.stack([v["x_M"], v["y_M"], v["z_M"]], -1)
+        bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
+        return observe_kernel(c(x), member, c(sy.A), c(sy.Minv), c(sy.jac), c(sy.dc, dtype=np.complex128),
+                              c(pos), c(v["R_l"]), c(self.dcm(v, rig)), c(bias),
+                              float(rig.pendulum_length), G0)
 
     def observe(self, v: dict[str, np.ndarray], sy: "System", x: np.ndarray, rig: Rig) -> np.ndarray:
-        """Output equation (6): y (B, N, 6) in F_M from states x (B, N, 8)."""
+        """Output equation (6): y (B, N, 6) in F_M from states x (B, N, 8).
+
+        The numpy reference, used by the simulator; `outputs` uses its compiled twin
+        (propagate.observe_kernel), and tests/test_model.py holds the two equal.
+        """
         w = damping_forces(x, sy.jac, sy.dc)
         q, qd = x[..., :4], x[..., 4:]
         qdd = q @ np.swapaxes(sy.A, 1, 2) + w @ np.swapaxes(sy.Minv, 1, 2)
@@ -244,9 +253,13 @@ class System:
 
 def batch(v: dict) -> dict[str, np.ndarray]:
     """Parameter values as complex (B,) arrays of one common batch size."""
-    v = {k: np.atleast_1d(np.asarray(x, dtype=np.complex128)) for k, x in v.items()}
-    nb = max(a.size for a in v.values())
-    return {k: np.broadcast_to(a, (nb,)) for k, a in v.items()}
+    out = {}
+    for k, x in v.items():
+        a = x if isinstance(x, np.ndarray) and x.dtype == np.complex128 and x.ndim == 1 else \
+            np.atleast_1d(np.asarray(x, dtype=np.complex128))
+        out[k] = a
+    nb = max(a.size for a in out.values())
+    return {k: a if a.size == nb else np.broadcast_to(a, (nb,)) for k, a in out.items()}
 
 
 def damping_forces(x: np.ndarray, jac: np.ndarray, dc: np.ndarray) -> np.ndarray:
