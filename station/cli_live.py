@@ -141,8 +141,8 @@ def register(cli: click.Group) -> None:
                                stop_event=stop, enter_events=enter)
         _summary_lines(summary)
         if summary.exit_code:
-            click.echo(f"Error: {summary.error}", err=True)
-            sys.exit(summary.exit_code)
+            click.echo(f"error: {summary.error}", err=True)
+            raise click.exceptions.Exit(summary.exit_code)
 
     @cli.command("replay")
     @click.argument("file", type=click.Path(dir_okay=False))

@@ -48,6 +48,8 @@ FLUSH_INTERVAL = 1.0   # [s] of wall time: the recording is fsynced at least thi
 STATUS_TTY_INTERVAL = 0.25   # [s] between carriage-return updates of the status line on a terminal
 STATUS_LINE_INTERVAL = 5.0   # [s] between plain status lines when the stream is not a terminal
 WALL_GRACE = 5.0       # [s] `seconds` also ends a run this long past it on the wall clock
+SILENCE_TIMEOUT = 5.0  # [s] of wall time without a sample, once samples came: the device stopped sending
+FIRST_TIMEOUT = 10.0   # [s] of wall time without any sample after opening: wrong port, baud or driver
 QUEUE_WAIT = 0.05      # [s] longest the main loop sleeps on an empty queue
 EXIT_DEVICE_GONE = 3   # exit code when the device vanished
 _RECENT_S = 10.0       # [s] of samples kept before a swing start (an "already swinging" start is in the past)
@@ -56,6 +58,7 @@ _RECENT_S = 10.0       # [s] of samples kept before a swing start (an "already s
 STOP_REQUESTED = "stopped"       # stop_event (Ctrl-C, SIGTERM)
 STOP_SECONDS = "seconds"         # `seconds` of samples recorded
 STOP_DEVICE = "device gone"      # the port vanished
+STOP_SILENT = "device silent"    # the port stayed open but no sample came for a while
 STOP_END = "end of recording"    # replay reached the last sample
 
 
@@ -85,7 +88,7 @@ class LiveSummary:
     @property
     def exit_code(self) -> int:
         """0, or EXIT_DEVICE_GONE (3) if the device vanished."""
-        return EXIT_DEVICE_GONE if self.stop_reason == STOP_DEVICE else 0
+        return EXIT_DEVICE_GONE if self.stop_reason in (STOP_DEVICE, STOP_SILENT) else 0
 
 
 # --------------------------------------------------------------------------- terminal output
@@ -412,8 +415,12 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
              stop_event: threading.Event | None = None, enter_events: queue.Queue | None = None,
              detector_options: DetectorOptions | None = None, model: str = "linear",
              latency_log: list[float] | None = None,
-             on_ready: Callable[[], None] | None = None) -> LiveSummary:
+             on_ready: Callable[[], None] | None = None,
+             silence_timeout: float = SILENCE_TIMEOUT) -> LiveSummary:
     """Record from a device, find swings, fit each as it ends; returns what happened.
+
+    A device that sends nothing for silence_timeout [s] of wall time once samples came (or for
+    FIRST_TIMEOUT after opening) ends the run like a vanished port: file finished, exit code 3.
 
     port_or_url : device path or pyserial URL (sim://beaver?speed=max)
     driver : "line" (station line protocol) or "mavlink" (asks for HIGHRES_IMU at 20 Hz on open)
@@ -467,6 +474,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     reader = Reader(port, _Batches(decoder, q), send_first=send_first)
     summary = LiveSummary(out_path, None)
     wall0 = time.monotonic()
+    last_data, last_count = wall0, 0
     try:
         reader.start()
         if on_ready is not None:
@@ -497,6 +505,10 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
                 reason = STOP_SECONDS
             if not reason and not reader.is_alive() and q.empty():
                 reason = STOP_DEVICE
+            if pipe.samples != last_count:
+                last_data, last_count = now, pipe.samples
+            elif not reason and now - last_data > (silence_timeout if last_count else max(FIRST_TIMEOUT, silence_timeout)):
+                reason = STOP_SILENT
             pipe.tick(now)
             status.update(pipe.status_text(_counts(decoder.stats, pipe.rejected), now), now)
         reader.stop()
@@ -509,6 +521,11 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
                     break
                 pipe.process(samples, arrived)
         summary.stop_reason = reason
+        if reason == STOP_SILENT:
+            summary.error = (f"no data from {port_or_url} for {now - last_data:.0f} s: the device stopped sending"
+                             if last_count else
+                             f"no data from {port_or_url} in {now - last_data:.0f} s: check the port, "
+                             f"--baud and --driver")
         if reason == STOP_DEVICE:
             err = reader.error
             summary.error = str(err) if err is not None else f"port {port_or_url} stopped delivering data"

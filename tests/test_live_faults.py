@@ -216,3 +216,16 @@ def test_mavlink_asks_for_the_imu_stream_on_open_and_records_highres_imu(tmp_pat
     assert cmd.get_type() == "COMMAND_LONG" and cmd.param1 == mavcommon.MAVLINK_MSG_ID_HIGHRES_IMU
     assert summary.samples == 50
     assert read_recording(out).metadata["station.recording"]["driver"] == "mavlink"
+
+
+def test_a_silent_device_ends_the_run_with_everything_kept(tmp_path):
+    """The port stays open but the device stops sending: the file is finished with every sample,
+    and the run ends like a vanished port (exit code 3) with a clear message."""
+    from station.live import STOP_SILENT
+    out = tmp_path / "silent.mcap"
+    summary = run_live("sim://beaver?speed=max&seed=8&seconds=6", load_preset("beaver"), out_path=out,
+                       seconds=60.0, status_stream=None, result_stream=None, silence_timeout=0.5)
+    assert summary.stop_reason == STOP_SILENT and summary.exit_code == 3
+    assert "stopped sending" in summary.error
+    rec = read_recording(out)
+    assert rec.complete and len(rec.series) == 120
