@@ -1,7 +1,7 @@
 """Benchmark: one complete fit of a 30 s Beaver swing from the rig's start values.
 
-Prints the median wall time of station.estimate.fit (modified Gauss-Newton, complex-step
-sensitivities) beside a baseline fit of the same model, data and start values with
+Prints the median wall time of station.estimate.fit (modified Gauss-Newton, exact
+tangent-linear sensitivities) beside a baseline fit of the same model, data and start values with
 scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobian '2-point'),
 and their ratio. Goal: at most 0.3 s, at least 10 times faster than the baseline.
 
@@ -73,7 +73,7 @@ def main() -> None:
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
           f"{platform.python_version()}, numpy {np.__version__}")
     print(f"swing: 30 s Beaver, {len(series)} samples, {len(result.sigma)} free parameters")
-    print(f"station fit (Gauss-Newton, complex-step): median {t_fit:.3f} s over {args.repeat} runs, "
+    print(f"station fit (Gauss-Newton, tangent-linear sensitivities): median {t_fit:.3f} s over {args.repeat} runs, "
           f"{result.iterations} iterations, converged={result.converged}")
     print(f"baseline least_squares (TRF, 2-point FD): median {t_base:.3f} s over {len(times_b)} runs, "
           f"{nfev} residual evaluations in its last pass")

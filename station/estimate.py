@@ -101,7 +101,26 @@ class _Problem:
         return self.model.outputs(values, self.t, self.rig, self.grid)
 
     def evaluate(self, ps: ParameterSet, free: list[str], sens: bool = True):
-        """Model outputs y (N,6) and, if sens, sensitivities S (n, N, 6) for the free parameters."""
+        """Model outputs y (N,6) and, if sens, sensitivities S (n, N, 6) for the free parameters.
+
+        A variant with a `sensitivities` method (its tangent-linear model) gives them directly;
+        any other is differentiated by complex step.
+        """
+        if sens and hasattr(self.model, "sensitivities"):
+            with np.errstate(all="ignore"):
+                try:
+                    y0, S = self.model.sensitivities(ps.values(), free, self.t, self.rig, self.grid)
+                except np.linalg.LinAlgError:
+                    raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
+                                   "(check the rig file's lengths and mass, and the data's units)") from None
+            if not (np.all(np.isfinite(y0)) and np.all(np.isfinite(S))):
+                raise FitError("the model's response became non-finite: the fit diverged "
+                               "(check the rig file's lengths and mass, and the data's units)")
+            return y0, S
+        return self.evaluate_complex_step(ps, free, sens)
+
+    def evaluate_complex_step(self, ps: ParameterSet, free: list[str], sens: bool = True):
+        """`evaluate` by complex step: a batch of 1 + n complex parameter vectors."""
         vals = ps.values()
         nb = 1 + (len(free) if sens else 0)
         v = {k: np.full(nb, x, dtype=np.complex128) for k, x in vals.items()}

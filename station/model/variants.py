@@ -204,6 +204,17 @@ class LinearModel:
                               c(pos), c(v["R_l"]), c(self.dcm(v, rig)), c(bias),
                               float(rig.pendulum_length), G0)
 
+    def sensitivities(self, values: dict[str, float], free: list[str], t: np.ndarray, rig: Rig,
+                      grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs y0 (N,6) in F_M [rad/s, m/s^2] and exact sensitivities S (len(free), N, 6),
+        S[k] = dy0/d free[k], at sample times t (N,) [s], from real parameter values.
+
+        The tangent-linear model of `outputs` (station.model.tangent): one real trajectory and its
+        tangent matrix instead of a complex-step batch of 1 + len(free) trajectories.
+        """
+        from .tangent import sensitivities  # tangent.py reads this module's name groups
+        return sensitivities(self, values, free, t, rig, grid or Grid.for_times(t))
+
     def observe(self, v: dict[str, np.ndarray], sy: "System", x: np.ndarray, rig: Rig) -> np.ndarray:
         """Output equation (6): y (B, N, 6) in F_M from states x (B, N, 8).
 
