@@ -35,8 +35,15 @@ def baseline(series, rig):
     x0 = np.array([ps0[n].value for n in free])
     scale = np.maximum(np.abs(x0), 1e-3)
 
+    base = ps0.values()
+
+    def values(z):
+        vals = dict(base)
+        vals.update(zip(free, (z * scale).tolist()))
+        return vals
+
     def residuals(z, w):
-        y0, _ = prob.evaluate(ps0.with_values(dict(zip(free, z * scale))), free, sens=False)
+        y0, _ = prob.evaluate(values(z), free, sens=False)
         return (prob.residuals(y0) * w)[prob.mask]
 
     w = 1.0 / np.asarray(rig.resolution)
@@ -45,14 +52,14 @@ def baseline(series, rig):
         res = scipy.optimize.least_squares(residuals, sol, args=(w,), jac="2-point", method="trf",
                                            x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10)
         sol = res.x
-        y0, _ = prob.evaluate(ps0.with_values(dict(zip(free, sol * scale))), free, sens=False)
+        y0, _ = prob.evaluate(values(sol), free, sens=False)
         w = 1.0 / np.sqrt(prob.noise_var(prob.residuals(y0)))
     return dict(zip(free, sol * scale)), res.nfev
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=15)
     args = ap.parse_args()
     rig = load_preset("beaver")
     truth = preset_truth("beaver")
@@ -65,7 +72,7 @@ def main() -> None:
         times.append(time.perf_counter() - t0)
     t_fit = statistics.median(times)
     times_b = []
-    for _ in range(max(1, args.repeat // 3)):
+    for _ in range(max(3, args.repeat // 2)):
         t0 = time.perf_counter()
         est_b, nfev = baseline(series, rig)
         times_b.append(time.perf_counter() - t0)

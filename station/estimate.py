@@ -54,7 +54,9 @@ class FitOptions:
       - the relative cost change |dJ| / max(|J|, N) < cost_tol and no parameter moved by more than
         10 step_tol of its sigma;
       - no parameter moved by more than step_tol of its sigma;
-      - the Newton decrement g^T Mi^+ g (twice the cost decrease the full step predicts) < grad_tol;
+      - the Newton decrement g^T Mi^+ g (twice the cost decrease the next full step predicts, in
+        nats; 1e-4 is a step of about 0.01 sigma in the whitened norm) < grad_tol, checked before
+        the step is taken;
       - the line search finds no decrease, and the full step is below 10 step_tol sigma (the
         optimum, within the cost's numerical precision).
     svd_threshold : singular values of the normalised information matrix below this fraction of the
@@ -65,7 +67,7 @@ class FitOptions:
     max_iterations: int = 40
     cost_tol: float = 1e-5
     step_tol: float = 1e-3
-    grad_tol: float = 1e-6
+    grad_tol: float = 1e-4
     svd_threshold: float = 1e-10
     correlation_warning: float = 0.95
 
@@ -100,48 +102,42 @@ class _Problem:
     def outputs(self, values: dict[str, np.ndarray]) -> np.ndarray:
         return self.model.outputs(values, self.t, self.rig, self.grid)
 
-    def evaluate(self, ps: ParameterSet, free: list[str], sens: bool = True):
+    def evaluate(self, values, free: list[str], sens: bool = True):
         """Model outputs y (N,6) and, if sens, sensitivities S (n, N, 6) for the free parameters.
 
+        values : every parameter's value by name (a dict, or a ParameterSet)
         A variant with a `sensitivities` method (its tangent-linear model) gives them directly;
         any other is differentiated by complex step.
         """
-        if sens and hasattr(self.model, "sensitivities"):
+        vals = values.values() if isinstance(values, ParameterSet) else values
+        try:
             with np.errstate(all="ignore"):
-                try:
-                    y0, S = self.model.sensitivities(ps.values(), free, self.t, self.rig, self.grid)
-                except np.linalg.LinAlgError:
-                    raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
-                                   "(check the rig file's lengths and mass, and the data's units)") from None
-            if not (np.all(np.isfinite(y0)) and np.all(np.isfinite(S))):
-                raise FitError("the model's response became non-finite: the fit diverged "
-                               "(check the rig file's lengths and mass, and the data's units)")
-            return y0, S
-        return self.evaluate_complex_step(ps, free, sens)
+                if sens and hasattr(self.model, "sensitivities"):
+                    y0, S = self.model.sensitivities(vals, free, self.t, self.rig, self.grid)
+                else:
+                    y0, S = self.evaluate_complex_step(vals, free, sens)
+        except np.linalg.LinAlgError:
+            raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)") from None
+        if not (np.all(np.isfinite(y0)) and (S is None or np.all(np.isfinite(S)))):
+            raise FitError("the model's response became non-finite: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)")
+        return y0, S
 
-    def evaluate_complex_step(self, ps: ParameterSet, free: list[str], sens: bool = True):
-        """`evaluate` by complex step: a batch of 1 + n complex parameter vectors."""
-        vals = ps.values()
+    def evaluate_complex_step(self, values, free: list[str], sens: bool = True):
+        """`evaluate` by complex step: a batch of 1 + n complex parameter vectors (no checks)."""
+        vals = values.values() if isinstance(values, ParameterSet) else values
         nb = 1 + (len(free) if sens else 0)
         v = {k: np.full(nb, x, dtype=np.complex128) for k, x in vals.items()}
         if sens:
             for k, name in enumerate(free):
                 v[name][k + 1] += 1j * CS_STEP * max(1.0, abs(vals[name]))
-        try:
-            with np.errstate(all="ignore"):
-                y = self.outputs(batch(v))
-        except np.linalg.LinAlgError:
-            raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
-                           "(check the rig file's lengths and mass, and the data's units)") from None
-        if not np.all(np.isfinite(y)):
-            raise FitError("the model's response became non-finite: the fit diverged "
-                           "(check the rig file's lengths and mass, and the data's units)")
+        y = self.outputs(batch(v))
         y0 = np.real(y[0])
         if not sens:
             return y0, None
         scale = np.array([CS_STEP * max(1.0, abs(vals[n])) for n in free])
-        S = np.imag(y[1:]) / scale[:, None, None]
-        return y0, S
+        return y0, np.imag(y[1:]) / scale[:, None, None]
 
     def residuals(self, y0: np.ndarray) -> np.ndarray:
         return np.where(self.mask, self.ym - y0, 0.0)
@@ -167,13 +163,17 @@ def _info(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray):
     return Mi, g
 
 
-def _steps(Mi: np.ndarray, g: np.ndarray, threshold: float):
-    """Candidate steps: Gauss-Newton (SVD pseudo-inverse), its half, then Levenberg-Marquardt."""
+def _decompose(Mi: np.ndarray, threshold: float):
+    """SVD of the diagonal-normalised information matrix: (d, U, s, Vt, keep)."""
     d = np.sqrt(np.diag(Mi))
     U, s, Vt = np.linalg.svd(Mi / np.outer(d, d))
-    keep = s > threshold * s[0]
-    gn = g / d
-    proj = U[:, keep].T @ gn
+    return d, U, s, Vt, s > threshold * s[0]
+
+
+def _steps(dec, g: np.ndarray):
+    """Candidate steps: Gauss-Newton (SVD pseudo-inverse), its half, then Levenberg-Marquardt."""
+    d, U, s, Vt, keep = dec
+    proj = U[:, keep].T @ (g / d)
     full = (Vt[keep].T @ (proj / s[keep])) / d
     yield full
     yield 0.5 * full
@@ -181,12 +181,9 @@ def _steps(Mi: np.ndarray, g: np.ndarray, threshold: float):
         yield (Vt[keep].T @ (proj / (s[keep] + lam * s[0]))) / d
 
 
-def _pinv(Mi: np.ndarray, threshold: float, names: list[str]):
-    """SVD pseudo-inverse of the diagonal-normalised information matrix; the dropped directions."""
-    d = np.sqrt(np.diag(Mi))
-    Mn = Mi / np.outer(d, d)
-    U, s, Vt = np.linalg.svd(Mn)
-    keep = s > threshold * s[0]
+def _pinv(dec, names: list[str]):
+    """The pseudo-inverse of the information matrix and the dropped directions, by name."""
+    d, U, s, Vt, keep = dec
     inv = (Vt[keep].T / s[keep]) @ U[:, keep].T
     dropped = []
     for k in np.where(~keep)[0]:
@@ -243,11 +240,11 @@ class _Swing:
         self.local = local
         self.to_global = to_global
 
-    def evaluate(self, gps: ParameterSet, free: list[str], sens: bool = True):
+    def evaluate(self, gvals: dict[str, float], free: list[str], sens: bool = True):
         """y0 (N,6) and sensitivities (len(free), N, 6) to the global free parameters."""
-        ps = self.local.with_values({n: gps[g].value for n, g in self.to_global.items()})
+        vals = {n: gvals[g] for n, g in self.to_global.items()}
         lfree = [n for n, g in self.to_global.items() if g in free]
-        y0, S_local = self.prob.evaluate(ps, lfree, sens)
+        y0, S_local = self.prob.evaluate(vals, lfree, sens)
         if not sens:
             return y0, None
         S = np.zeros((len(free),) + y0.shape)
@@ -261,8 +258,8 @@ def _solve(swings: list[_Swing], gps: ParameterSet, opts: FitOptions, progress):
     warnings: list[str] = []
     free = gps.free_names()
 
-    def evaluate_all(ps, sens=True):
-        out = [sw.evaluate(ps, free, sens) for sw in swings]
+    def evaluate_all(vals, sens=True):
+        out = [sw.evaluate(vals, free, sens) for sw in swings]
         return [o[0] for o in out], [o[1] for o in out]
 
     def residuals(ys):
@@ -278,7 +275,8 @@ def _solve(swings: list[_Swing], gps: ParameterSet, opts: FitOptions, progress):
             Mi, g = Mi + m, g + gg
         return Mi, g
 
-    ys, Ss = evaluate_all(gps)
+    vals = gps.values()
+    ys, Ss = evaluate_all(vals)
     # parameters that do not affect the outputs leave the fit, by name
     influence = sum(np.sqrt((S ** 2 * sw.prob.mask[None]).sum(axis=(1, 2))) for sw, S in zip(swings, Ss))
     none = [n for n, s in zip(free, influence) if not np.isfinite(s) or s == 0.0]
@@ -294,24 +292,31 @@ def _solve(swings: list[_Swing], gps: ParameterSet, opts: FitOptions, progress):
 
     vs = residuals(ys)
     J = cost(vs)
-    history = [Iteration(J, float("nan"), {n: gps[n].value for n in free})]
+    history = [Iteration(J, float("nan"), {n: vals[n] for n in free})]
     converged, reason = False, "maximum iterations reached"
     N_total = float(sum(sw.prob.n_ch.sum() for sw in swings))
+    lo = np.array([gps[n].bounds[0] for n in free])
+    hi = np.array([gps[n].bounds[1] for n in free])
     for _ in range(opts.max_iterations):
         Mi, g = info(Ss, vs)
-        Minv, _ = _pinv(Mi, opts.svd_threshold, free)
+        dec = _decompose(Mi, opts.svd_threshold)
+        Minv, _ = _pinv(dec, free)
         dp = Minv @ g
         decrement = float(g @ dp)
         sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
-        p_old = np.array([gps[n].value for n in free])
-        lo = np.array([gps[n].bounds[0] for n in free])
-        hi = np.array([gps[n].bounds[1] for n in free])
+        if decrement < opts.grad_tol and len(history) > 1:
+            converged, reason = True, "the next step would change the cost by less than the tolerance"
+            break
+        p_old = np.array([vals[n] for n in free])
         accepted = False
-        for cand in _steps(Mi, g, opts.svd_threshold):
+        for k, cand in enumerate(_steps(dec, g)):
             p_new = np.clip(p_old + cand, lo, hi)
-            trial = gps.with_values(dict(zip(free, p_new)))
+            trial = dict(vals)
+            trial.update(zip(free, p_new.tolist()))
+            # the full Gauss-Newton step is nearly always taken: evaluate it with its sensitivities
+            with_sens = k == 0
             try:
-                y_try, _ = evaluate_all(trial, sens=False)
+                y_try, S_try = evaluate_all(trial, sens=with_sens)
             except FitError:
                 continue
             v_try = residuals(y_try)
@@ -320,27 +325,29 @@ def _solve(swings: list[_Swing], gps: ParameterSet, opts: FitOptions, progress):
                 accepted = True
                 break
         if not accepted:
-            if float(np.max(np.abs(dp) / sig)) < 10 * opts.step_tol or decrement < 1e3 * opts.grad_tol:
+            if float(np.max(np.abs(dp) / sig)) < 10 * opts.step_tol or decrement < 10 * opts.grad_tol:
                 converged, reason = True, "at the optimum (no further decrease of the cost)"
             else:
                 reason = "the line search found no decrease of the cost: the fit diverged"
             break
         step = float(np.max(np.abs(p_new - p_old) / sig))
         dJ = J - J_try
-        gps, J, vs = trial, J_try, v_try
-        history.append(Iteration(J, step, {n: gps[n].value for n in free}))
+        vals, J, vs, ys = trial, J_try, v_try, y_try
+        history.append(Iteration(J, step, {n: vals[n] for n in free}))
         if progress is not None:
             progress(history[-1])
-        ys, Ss = evaluate_all(gps)
-        vs = residuals(ys)
+        if with_sens:
+            Ss = S_try
+        else:
+            ys, Ss = evaluate_all(vals)
         rel = abs(dJ) / max(abs(J), N_total)
-        if ((rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol
-                or decrement < opts.grad_tol):
+        if (rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol:
             converged, reason = True, "cost change, parameter step or gradient below tolerance"
             break
 
+    gps = gps.with_values(vals)
     Mi, _ = info(Ss, vs)
-    cov, dropped = _pinv(Mi, opts.svd_threshold, free)
+    cov, dropped = _pinv(_decompose(Mi, opts.svd_threshold), free)
     mid = sum(_coloured_middle(S, v, sw.prob.noise_var(v), sw.prob.mask) for sw, S, v in zip(swings, Ss, vs))
     cov_c = cov @ mid @ cov
     if dropped:

@@ -74,7 +74,11 @@ def small_rotation(rho) -> np.ndarray:
     k = -skew(rho)
     out = np.broadcast_to(np.eye(3, dtype=k.dtype), k.shape).copy()
     term = out.copy()
-    for n in range(1, 18):
+    for n in range(1, 30):
         term = term @ k / n
         out = out + term
+        # converged in the real part and, for complex-step arguments, in the imaginary part
+        # relative to its own scale (it is ~1e-30 of the real part)
+        if np.abs(term.real).max() < 1e-17 and np.abs(term.imag).max() <= 1e-17 * np.abs(out.imag).max():
+            break
     return out

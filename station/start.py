@@ -41,17 +41,16 @@ def spectral_peaks(t: np.ndarray, y: np.ndarray, n_peaks: int = 2, f_min: float 
         return []
     dt = tu[1] - tu[0]
     n = yu.size
-    nfft = 1 << int(np.ceil(np.log2(n * 16)))
+    nfft = 1 << int(np.ceil(np.log2(n * 4)))  # 4x zero padding; the peak is then interpolated
     spec = np.abs(np.fft.rfft(yu * np.hanning(n), nfft)) ** 2
     f = np.fft.rfftfreq(nfft, dt)
     f_max = f_max if f_max is not None else 0.4 / dt
     ok = (f >= f_min) & (f <= f_max)
-    peaks = []
     loc = np.where(ok[1:-1] & (spec[1:-1] > spec[:-2]) & (spec[1:-1] >= spec[2:]))[0] + 1
-    for i in loc:
-        a, b, c = np.log(spec[i - 1:i + 2] + 1e-300)
-        off = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
-        peaks.append((2 * np.pi * (f[i] + off * (f[1] - f[0])), spec[i]))
+    la, lb, lc = (np.log(spec[loc + k] + 1e-300) for k in (-1, 0, 1))
+    den = la - 2 * lb + lc
+    off = np.where(den != 0, 0.5 * (la - lc) / np.where(den != 0, den, 1.0), 0.0)
+    peaks = list(zip((2 * np.pi * (f[loc] + off * (f[1] - f[0]))).tolist(), spec[loc].tolist()))
     peaks.sort(key=lambda p: -p[1])
     # keep peaks separated by more than the window's main lobe (4 bins of the unpadded record)
     lobe = 2 * np.pi * 4.0 / (n * dt)
@@ -117,25 +116,31 @@ def orientation_from_gravity(rig: Rig, series: ImuSeries) -> dict[str, float]:
 def initial_state_lsq(model, params: ParameterSet, series: ImuSeries, rig: Rig,
                       grid: Grid | None = None) -> dict[str, float]:
     """Initial state and free rate biases by weighted linear least squares, damping set to zero."""
-    names = [n for n in INITIAL_STATE]
+    names = list(INITIAL_STATE)
     vals = params.values()
     for n in ("dX", "dY", "dN", "dM", "cX", "cY", "cN", "cM"):
         vals[n] = 0.0
-    base = {k: np.full(len(names) + 1, v) for k, v in vals.items()}
     for n in names:
-        base[n] = np.zeros(len(names) + 1)
-    for i, n in enumerate(names):
-        base[n][i + 1] = 1.0
-    t = series.t
-    y = np.real(model.outputs(batch(base), t, rig, grid))
-    y0 = y[0]
-    cols = [(y[i + 1] - y0) for i in range(len(names))]
+        vals[n] = 0.0
     bias_names = [f"bias_{c}" for c in ("p", "q", "r")
                   if f"bias_{c}" in params and params[f"bias_{c}"].status == FREE]
-    for bn in bias_names:
-        col = np.zeros_like(y0)
-        col[:, ("bias_p", "bias_q", "bias_r").index(bn)] = 1.0
-        cols.append(col)
+    t = series.t
+    if hasattr(model, "sensitivities"):
+        # at rest and without damping the outputs are linear in the initial state and the biases:
+        # the tangent sensitivities are the least-squares columns
+        y0, S = model.sensitivities(vals, names + bias_names, t, rig, grid)
+        cols = [S[i].copy() for i in range(len(names) + len(bias_names))]
+    else:
+        base = {k: np.full(len(names) + 1, v) for k, v in vals.items()}
+        for i, n in enumerate(names):
+            base[n][i + 1] = 1.0
+        y = np.real(model.outputs(batch(base), t, rig, grid))
+        y0 = y[0]
+        cols = [(y[i + 1] - y0) for i in range(len(names))]
+        for bn in bias_names:
+            col = np.zeros_like(y0)
+            col[:, ("bias_p", "bias_q", "bias_r").index(bn)] = 1.0
+            cols.append(col)
     w = 1.0 / np.asarray(rig.resolution)
     mask = np.isfinite(series.y)
     meas = np.where(mask, series.y, 0.0)
