@@ -25,9 +25,12 @@ corrected for coloured residuals follow Morelli & Klein (SIDPAC's m_colores):
 
 with T(rho_j) the Toeplitz matrix of channel j's residual autocorrelation.
 
-Sensitivities are exact: the model is evaluated once per iteration for a batch of 1 + n complex
-parameter vectors, the k-th perturbed by i*h along parameter k (complex-step differentiation,
-S_k = Im y / h, h = 1e-30 x scale), so there is no subtractive error and no step-size choice.
+Sensitivities are exact. A variant with a `sensitivities` method gives them from its tangent-linear
+model (the linear variant: station.model.tangent, real arithmetic, the exact derivative of its
+discrete recursion and output equation). Any other variant is differentiated by complex step: one
+evaluation of a batch of 1 + n complex parameter vectors, the k-th perturbed by i*h along parameter k
+(S_k = Im y / h, h = 1e-30 x scale), with no subtractive error and no step-size choice. Finite
+differences appear only in the tests, as the check.
 """
 from __future__ import annotations
 

@@ -16,7 +16,8 @@ the predictor taking w_{n+1} ~ 2 w_n - w_{n-1} and the corrector w(x*). Measured
 (rtol 1e-11) on the Beaver swing at h = 0.05 s, the largest error is 0.44 % of the q resolution
 (the second-order ETD2 leaves 8 % at h = 0.05 s, a coherent model error worth ~2 sigma on Iz_B).
 
-The recursion is the model: the estimator differentiates it exactly by complex-step (every quantity
+The recursion is the model, and it is differentiated exactly: by the tangent-linear kernel of
+station.model.tangent (real arithmetic) for the linear variant, or by complex step (every quantity
 below is complex; the imaginary parts carry the sensitivities), so no finite differences enter the
 estimate. The loop is compiled with numba (cache=True), since it runs once per Gauss-Newton iteration
 over every sample for every parameter.
@@ -54,6 +55,19 @@ def _damping(x, jac, dc, w):
         w[k] = jac[0, k] * fx + jac[1, k] * fy
     w[2] += fn
     w[3] += fm
+
+
+@numba.njit(cache=True)
+def _etd3_close(base, gam2, gam3, wm, w, wn, first, out):
+    """out = base + Gam2 (wn - wm)/2 + Gam3 (wn - 2 w + wm); on the first step (ETD2) base + Gam2 (wn - w)."""
+    for i in range(8):
+        acc = base[i]
+        for k in range(4):
+            if first:
+                acc += gam2[i, k] * (wn[k] - w[k])
+            else:
+                acc += gam2[i, k] * 0.5 * (wn[k] - wm[k]) + gam3[i, k] * (wn[k] - 2.0 * w[k] + wm[k])
+        out[i] = acc
 
 
 @numba.njit(cache=True)
@@ -95,23 +109,9 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
             # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
             for k in range(4):
                 wp[k] = 2.0 * w[k] - wm[k]
-            for i in range(8):
-                acc = base[i]
-                for k in range(4):
-                    if n == 0:
-                        acc += gam2[b, i, k] * (wp[k] - w[k])
-                    else:
-                        acc += gam2[b, i, k] * 0.5 * (wp[k] - wm[k]) + gam3[b, i, k] * (wp[k] - 2.0 * w[k] + wm[k])
-                xp[i] = acc
+            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, xp)   # predictor
             _damping(xp, jac[b], dc[b], wp)
-            for i in range(8):
-                acc = base[i]
-                for k in range(4):
-                    if n == 0:
-                        acc += gam2[b, i, k] * (wp[k] - w[k])
-                    else:
-                        acc += gam2[b, i, k] * 0.5 * (wp[k] - wm[k]) + gam3[b, i, k] * (wp[k] - 2.0 * w[k] + wm[k])
-                x[i] = acc
+            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, x)    # corrector
             for k in range(4):
                 wm[k] = w[k]
     return xs, ws
