@@ -76,12 +76,17 @@ class FitOptions:
 
 
 MIN_SAMPLES = 20
+MIN_SECONDS = 5.0  # [s] several swing periods are needed (the Beaver's yaw period is 7 s)
 
 
 def check_series(series: ImuSeries) -> None:
     """Reject data the estimator cannot use, with one clear line."""
     if len(series) < MIN_SAMPLES:
         raise DataError(f"too short a record: {len(series)} samples (at least {MIN_SAMPLES} needed)")
+    span = float(series.t[-1] - series.t[0])
+    if span < MIN_SECONDS:
+        raise DataError(f"too short a record: {span:.2f} s (at least {MIN_SECONDS:g} s, several swing "
+                        f"periods, needed)")
     if not series.present:
         raise DataError("no channel holds any finite sample")
     if not np.all(np.diff(series.t) > 0):

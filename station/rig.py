@@ -274,8 +274,8 @@ def dump_rig(rig: Rig) -> str:
 
 
 def presets() -> tuple[str, ...]:
-    """Names of the built-in rig files."""
-    return tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
+    """Names of the built-in rig files (the presets' simulation truths, *-truth.toml, are not rigs)."""
+    return tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml") if not p.stem.endswith("-truth")))
 
 
 def preset_path(name: str) -> Path:

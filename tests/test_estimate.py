@@ -152,6 +152,8 @@ def test_too_short_and_backwards_time(beaver):
     rig, _, series = beaver
     with pytest.raises(DataError, match="too short"):
         fit(series.window(0, 0.5), rig)
+    with pytest.raises(DataError, match="too short a record: 4.00 s"):
+        fit(series.window(0, 4.0), rig)
     t = series.t.copy()
     t[100] = t[98]
     with pytest.raises(DataError, match="backwards"):
