@@ -93,6 +93,13 @@ def _float_text(value: float | None) -> str:
     return "" if value is None else repr(float(value))
 
 
+def _rerun_options(f):
+    """The --rerun MODE and --rerun-target options of record and replay."""
+    f = click.option("--rerun-target", default=None, help="spawn: port; connect: gRPC url; save: .rrd path")(f)
+    return click.option("--rerun", "rerun_mode", type=click.Choice(RERUN_MODES), default=None,
+                        help="Rerun sink (default: spawn on a terminal, else off)")(f)
+
+
 def register(cli: click.Group) -> None:
     """Add record, replay, list and recover to the main click group."""
 
@@ -109,9 +116,7 @@ def register(cli: click.Group) -> None:
     @click.option("--swing-seconds", type=float, default=None, help="end each swing after this long [s]")
     @click.option("--out", type=click.Path(dir_okay=False), default=None,
                   help="recording to create (default recordings/<UTC time>-<load condition>.mcap)")
-    @click.option("--rerun", "rerun_mode", type=click.Choice(RERUN_MODES), default=None,
-                  help="Rerun sink (default: spawn on a terminal, else off)")
-    @click.option("--rerun-target", default=None, help="spawn: port; connect: gRPC url; save: .rrd path")
+    @_rerun_options
     def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_attitude, seconds,
                swing_seconds, out, rerun_mode, rerun_target):
         """Record swings from the IMU, fitting each swing as it ends."""
@@ -150,9 +155,7 @@ def register(cli: click.Group) -> None:
     @click.option("--swing-seconds", type=float, default=None, help="as given to the recording run [s]")
     @click.option("--fits-out", type=click.Path(dir_okay=False), default=None,
                   help="also write the replay's fits here (the live .fits.json is never touched)")
-    @click.option("--rerun", "rerun_mode", type=click.Choice(RERUN_MODES), default=None,
-                  help="Rerun sink (default: spawn on a terminal, else off)")
-    @click.option("--rerun-target", default=None, help="spawn: port; connect: gRPC url; save: .rrd path")
+    @_rerun_options
     def replay(file, speed, swing_seconds, fits_out, rerun_mode, rerun_target):
         """Run a recording through the live pipeline: the same swings, the same fits."""
         from .live import run_replay

@@ -3,6 +3,8 @@ mid-swing, the recorder killed with SIGKILL, and SIGTERM. The expected samples a
 the simulated device's seed (sim://) or are the lines we played (pty)."""
 from __future__ import annotations
 
+import contextlib
+
 import os
 import signal
 import subprocess
@@ -113,10 +115,18 @@ def test_run_live_reports_the_vanished_device_in_its_summary(tmp_path):
     assert [e["status"] for e in summary.swings] == ["discarded"]   # 3 s: shorter than a swing
 
 
-def _record(url: str, out: Path) -> subprocess.Popen:
-    return subprocess.Popen(
+@contextlib.contextmanager
+def _recorder(url: str, out: Path):
+    """`station record` in a subprocess; killed at the end if the test left it running."""
+    proc = subprocess.Popen(
         [sys.executable, "-m", "station.cli", "record", "--port", url, "--out", str(out), "--rerun", "off"],
         cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 30.0):
@@ -138,17 +148,12 @@ def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout
 def test_kill_9_leaves_every_sample_but_the_last_second(tmp_path):
     url = "sim://beaver?speed=1&seed=5&seconds=60"
     out = tmp_path / "killed.mcap"
-    proc = _record(url, out)
-    try:
+    with _recorder(url, out) as proc:
         t_read, t_seen = _wait_for_samples(out, 3.0, proc)
         threading.Event().wait(1.5)   # let it record on past what we saw
         t_kill = time.monotonic()
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     rec = read_recording(out)
     assert not rec.complete and rec.counts == {}
     expected, _ = device_samples(url)
@@ -165,15 +170,10 @@ def test_kill_9_leaves_every_sample_but_the_last_second(tmp_path):
 def test_sigterm_finishes_the_file_and_the_fit_and_exits_0(tmp_path):
     url = "sim://beaver?speed=4&seed=6&seconds=60"
     out = tmp_path / "term.mcap"
-    proc = _record(url, out)
-    try:
+    with _recorder(url, out) as proc:
         _, t_seen = _wait_for_samples(out, 12.0, proc)
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     assert proc.returncode == 0, stderr.decode()
     rec = read_recording(out)
     assert rec.complete and rec.series.t[-1] >= t_seen

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .propagate import discretise3
+from .propagate import _etd3_close, discretise3
 
 CS_STEP = 1e-30  # complex step of the structure derivatives, times max(1, |p|)
 
@@ -115,19 +115,6 @@ def _forcing_add(out, dmat, v, row0):
             for j in range(dmat.shape[2]):
                 acc += dmat[c, row0 + i, j] * v[j]
             out[i, c] += acc
-
-
-@numba.njit(cache=True)
-def _etd3_step(xout, base, w, wm, wp, gam2, gam3, first):
-    """x_{n+1} = base + Gam2 a + Gam3 b for a given w_{n+1} (wp), in `propagate._propagate3`'s order."""
-    for i in range(8):
-        acc = base[i]
-        for k in range(4):
-            if first:
-                acc += gam2[i, k] * (wp[k] - w[k])
-            else:
-                acc += gam2[i, k] * 0.5 * (wp[k] - wm[k]) + gam3[i, k] * (wp[k] - 2.0 * w[k] + wm[k])
-        xout[i] = acc
 
 
 @numba.njit(cache=True)
@@ -222,14 +209,14 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
             wp[k] = 2.0 * w[k] - wm[k]
             for c in range(nc):
                 dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
-        _etd3_step(xp, base, w, wm, wp, gam2, gam3, first)
+        _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
         dbp[:, :] = dbase[4:, :]
         _matmul_add(dbp, bp[s], dwp, 4)
         _forcing_add(dbp, dbp_[s], wp, 4)
         dxp[4:, :] = dbp
         _damping_tangent(xp, dxp, jac, dc, djac, ddc, wp, dwp, dvx, dvy)
         # corrector
-        _etd3_step(x, base, w, wm, wp, gam2, gam3, first)
+        _etd3_close(base, gam2, gam3, wm, w, wp, first, x)
         dxn = dxs[n + 1]
         dxn[:, :] = dbase
         _matmul_add(dxn, bp[s], dwp, 0)
