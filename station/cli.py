@@ -125,15 +125,34 @@ def import_(csv_path, rig_path, maps, out) -> None:
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @click.option("--all", "everything", is_flag=True, help="list fixed and excluded parameters too")
 @click.option("--max-iterations", type=click.IntRange(1, 1000), help="Gauss-Newton iterations at most (40)")
-def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything, max_iterations) -> None:
+@click.option("--swing", "swing_index", type=click.IntRange(0), metavar="K",
+              help="fit the K-th swing found in the recording (0 = first; see `station list`)")
+def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything, max_iterations,
+            swing_index) -> None:
     """Fit a recording (PATH, or `latest` in recordings/) and print the estimates."""
     from .recording import read_recording
     from .report import fit_table
+    from .results_io import enter_marks, fits_path, read_fits
     from .results_io import fit_to_json
     from .rig import load_rig
+    from .swings import detect_swings
     rec = read_recording(_recording_path(path))
     rig = load_rig(rig_path) if rig_path else rec.rig
-    series = rec.series.window(t_from, t_to)
+    series = rec.series
+    if swing_index is not None or (t_from is None and t_to is None):
+        stored = fits_path(rec.path)
+        marks = enter_marks(read_fits(stored)) if stored.exists() else []
+        swings = detect_swings(series, marks=marks)
+        if swing_index is not None:
+            if swing_index >= len(swings):
+                raise StationError(f"{rec.path}: no swing {swing_index} (found {len(swings)} swing(s))")
+            sw = swings[swing_index]
+            t_from = sw.t_start if t_from is None else max(t_from, sw.t_start)
+            t_to = sw.t_end if t_to is None else min(t_to, sw.t_end)
+        elif swings and not (len(swings) == 1 and swings[0].t_start <= series.t[0]):
+            click.echo(f"note: {rec.path} holds {len(swings)} swing(s) after quiet or pushed spells; "
+                       f"fitting the whole record (--swing K fits one)", err=True)
+    series = series.window(t_from, t_to)
     if not as_json:
         click.echo(f"fitting {rec.path}: {len(series)} samples, {series.t[-1] - series.t[0]:.2f} s"
                    if len(series) else f"fitting {rec.path}", err=True)

@@ -164,3 +164,34 @@ def test_console_script_no_traceback(tmp_path):
     p = subprocess.run([exe, "fit", str(tmp_path / "missing.mcap")], capture_output=True, text=True)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr and p.stderr.startswith("error:")
+
+
+def test_fit_one_swing_of_a_recording_with_a_quiet_start(tmp_path, capsys):
+    """8 s at rest, then the swing: `--swing 0` fits the detected swing alone; fitting the whole
+    record says that the recording holds swings."""
+    import numpy as np
+    from station.recording import RecordingWriter
+    from station.rig import load_preset
+    from station.series import ImuSeries
+    from station.simulate import preset_truth, simulate
+    rig, truth = load_preset("beaver"), preset_truth("beaver")
+    s = simulate(rig, truth, seed=9, seconds=40)
+    rng = np.random.default_rng(9)
+    n0 = 160
+    rest = np.tile([2e-4, -1e-4, 5e-5, 0.0, 0.0, -9.80665], (n0, 1))  # at rest: biases and gravity
+    rest += rng.normal(0, 1, rest.shape) * np.array(rig.resolution)
+    t = np.concatenate([np.arange(n0) * 0.05, 8.0 + s.t])
+    y = np.concatenate([rest, s.y])
+    out = tmp_path / "pushed.mcap"
+    with RecordingWriter(out, rig, {"driver": "test"}) as w:
+        w.write_series(ImuSeries(t, y, t + rig.filter_delay))
+    code, outp, err = run(capsys, "fit", str(out), "--swing", "0", "--json")
+    assert code == 0, err
+    obj = json.loads(outp)
+    for n in ("r", "Iy_B", "Iz_B"):
+        p = obj["parameters"][n]
+        assert abs(p["value"] - truth.values[n]) < 3.5 * p["sigma"], n
+    code, outp, err = run(capsys, "fit", str(out), "--swing", "3")
+    one_line_error(code, err, "no swing 3")
+    code, outp, err = run(capsys, "fit", str(out), "--max-iterations", "1")
+    assert "holds 1 swing(s)" in err and "--swing K" in err
