@@ -2,8 +2,10 @@
 
 1. Measured rates and specific forces are rotated into F_B by the rig file's nominal IMU orientation.
 2. Mode frequencies come from the spectra (Hann window, zero padding, parabolic peak interpolation):
-   the yaw mode from r_B, the longitudinal-sway and pitch modes (the two peaks of q_B), the lateral
-   sway from Ay_B.
+   the yaw mode from r_B, the pitch mode from q_B and the longitudinal sway from Ax_B (q_B's second
+   peak in gyro-only data), the lateral sway from Ay_B; a pair or peak is kept only where it gives a
+   plausible geometry (0 < r < R_o, R_o/4 < R_l < 4 R_o), since a short window's leakage can pose
+   as a mode.
 3. Inverting the mode frequencies of eq. (3) with e = Iyz = 0:
      yaw:            omega_psi^2 = g d^2 / (R_o Iz/m)
      lateral sway:   omega_tau^2 = g / R_l
@@ -52,8 +54,8 @@ def spectral_peaks(t: np.ndarray, y: np.ndarray, n_peaks: int = 2, f_min: float 
     off = np.where(den != 0, 0.5 * (la - lc) / np.where(den != 0, den, 1.0), 0.0)
     peaks = list(zip((2 * np.pi * (f[loc] + off * (f[1] - f[0]))).tolist(), spec[loc].tolist()))
     peaks.sort(key=lambda p: -p[1])
-    # keep peaks separated by more than the window's main lobe (4 bins of the unpadded record)
-    lobe = 2 * np.pi * 4.0 / (n * dt)
+    # keep peaks separated by more than the Hann window's main-lobe half-width (2 bins of the record)
+    lobe = 2 * np.pi * 2.0 / (n * dt)
     kept: list[tuple[float, float]] = []
     for w, pw in peaks:
         if all(abs(w - k[0]) > lobe for k in kept):
@@ -77,16 +79,28 @@ def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
     out["Iz_B"] = m * G0 * d ** 2 / (R_o * w_psi ** 2)
     have_acc = np.isfinite(series.y[:, 3:]).any()
     lat = spectral_peaks(t, f_b[:, 1], 3) if have_acc else []
-    lat = [p for p in lat if abs(p[0] - w_psi) > 0.1 * w_psi]
-    out["R_l"] = G0 / lat[0][0] ** 2 if lat else R_o
-    pitch = spectral_peaks(t, omega_b[:, 1], 2)
+    # the lateral sway: an Ay_B peak away from the yaw's, for an effective length near the arms'
+    lat = [G0 / p[0] ** 2 for p in lat if abs(p[0] - w_psi) > 0.1 * w_psi]
+    lat = [R_l for R_l in lat if 0.25 * R_o < R_l < 4 * R_o]
+    out["R_l"] = lat[0] if lat else R_o
+    # the sway-pitch pair: the pitch mode is the strongest peak of q_B; the longitudinal sway, which
+    # barely moves q_B, is the strongest peak of Ax_B (where it dominates) away from the pitch and yaw
+    # peaks, else q_B's next peak. A pair is kept only if it gives a plausible 0 < r < R_o: a short
+    # window's spectral leakage can pose as a mode.
+    pitch = spectral_peaks(t, omega_b[:, 1], 3)
     r, k = 0.2 * R_o, None
-    if len(pitch) == 2 and pitch[1][1] > 1e-4 * pitch[0][1]:
-        w1, w2 = sorted(p[0] for p in pitch)
-        S, P = w1 ** 2 + w2 ** 2, (w1 * w2) ** 2
-        r_try = G0 * S / P - G0 ** 2 / (R_o * P) - R_o
-        if 0 < r_try < 3 * R_o:
-            r, k = r_try, G0 ** 2 * r_try / (R_o * P)
+    if pitch:
+        w_pitch = pitch[0][0]
+        cands = [p[0] for p in spectral_peaks(t, f_b[:, 0], 4)] if have_acc else []
+        cands += [p[0] for p in pitch[1:] if p[1] > 1e-4 * pitch[0][1]]
+        for w2 in cands:
+            if abs(w2 - w_pitch) < 0.1 * w_pitch or abs(w2 - w_psi) < 0.1 * w_psi:
+                continue
+            S, P = w_pitch ** 2 + w2 ** 2, (w_pitch * w2) ** 2
+            r_try = G0 * S / P - G0 ** 2 / (R_o * P) - R_o
+            if 0 < r_try < R_o:
+                r, k = r_try, G0 ** 2 * r_try / (R_o * P)
+                break
     if k is None and pitch:
         # one mode seen: take it as the pitch mode of the double pendulum with r = 0.2 R_o
         w2_ = pitch[0][0] ** 2

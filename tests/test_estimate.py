@@ -189,3 +189,22 @@ def test_joint_fit_of_two_swings_shares_the_inertia():
         assert r1.sigma[n] < 0.9 * single.sigma[n], n
     assert abs(r2.params["bias_r"].value - (-3e-5)) < 3.5 * r2.sigma["bias_r"]
     assert abs(r1.params["bias_r"].value - 5e-5) < 3.5 * r1.sigma["bias_r"]
+
+
+@pytest.mark.parametrize("seconds,seed,push", [
+    (12.0, 1, {}), (15.0, 2, {}), (20.0, 3, {}), (25.0, 4, {}),
+    (30.0, 5, {"sigma_0": 0.03, "psi_0": 0.005, "theta_0": 0.0}),      # sway-dominated push
+    (30.0, 6, {"sigma_0": 0.002, "psi_0": 0.05, "theta_dot_0": 0.0}),  # yaw-dominated push
+])
+def test_start_values_are_robust_to_window_and_push(seconds, seed, push):
+    """Short windows (spectral leakage) and other pushes: the fit still lands in the true basin.
+
+    (A spurious spectral peak once started a 24 s window at r = 2.9 m, where Gauss-Newton converged;
+    the bounds below are a basin check, ~10 sigma wide.)"""
+    rig = load_preset("beaver")
+    truth = preset_truth("beaver")
+    truth = dataclasses.replace(truth, values=dict(truth.values, **push))
+    res = fit(simulate(rig, truth, seed=seed, seconds=seconds), rig)
+    assert res.converged, res.reason
+    for n, tol in (("r", 0.01), ("Iy_B", 0.005), ("Iz_B", 0.002)):
+        assert abs(res.params[n].value / truth.values[n] - 1) < tol, (n, res.params[n].value, truth.values[n])
