@@ -365,6 +365,27 @@ def _solve(swings: list[_Swing], gps: ParameterSet, opts: FitOptions, progress):
     return gps, free, ys, vs, cov, cov_c, dropped, history, converged, reason, warnings
 
 
+def _linearity_warnings(ps: ParameterSet, names, corr, sigma, opts: FitOptions) -> list[str]:
+    """Warn where the Cramer-Rao bounds on the yaw inertia may be optimistic.
+
+    The bound linearises the model about the estimate. e, the c.g.'s lateral offset, enters eq. (3)
+    through e^2 and the sway-yaw coupling; where the data do not tell e from zero (|e| < 3 sigma_e)
+    the likelihood is curved (and nearly symmetric in the sign of e), and the linearised sigmas on
+    Iz_B and Iyz_B, which trade against e, can be too small: the simulation study saw
+    |error/sigma| up to 14 on Iz_B with e estimated at 0.02 sigma from zero (docs/estimation.md).
+    """
+    if "e" not in sigma or sigma["e"] <= 0:
+        return []
+    e, se = ps["e"].value, sigma["e"]
+    if abs(e) >= 3 * se:
+        return []
+    hit = [n for n in ("Iz_B", "Iyz_B") if n in sigma]
+    if not hit:
+        return []
+    return [f"e = {e:.3g} +- {se:.2g} m is not distinguished from zero: the sigmas of {' and '.join(hit)}, "
+            f"which trade against e, may be optimistic (the bounds assume the model is linear in e)"]
+
+
 def _result(sw: _Swing, model: str, gps, free, y0, v, cov, cov_c, dropped, history, converged, reason,
             warnings, opts: FitOptions) -> FitResult:
     """One swing's FitResult, in its local names, from the (joint) solution."""
@@ -389,6 +410,7 @@ def _result(sw: _Swing, model: str, gps, free, y0, v, cov, cov_c, dropped, histo
         warnings.insert(1 if warnings and warnings[0].startswith("parameters that") else 0,
                         "correlated pairs (|rho| > %.2f): " % opts.correlation_warning
                         + ", ".join(f"{a}~{b} ({c:+.3f})" for a, b, c in pairs))
+    warnings += _linearity_warnings(ps, names, corr, sigma, opts)
     R = prob.noise_var(v)
     resid = np.where(prob.mask, v, np.nan)
     rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")

@@ -208,3 +208,12 @@ def test_start_values_are_robust_to_window_and_push(seconds, seed, push):
     assert res.converged, res.reason
     for n, tol in (("r", 0.01), ("Iy_B", 0.005), ("Iz_B", 0.002)):
         assert abs(res.params[n].value / truth.values[n] - 1) < tol, (n, res.params[n].value, truth.values[n])
+
+
+def test_warns_when_e_is_not_distinguished_from_zero(beaver):
+    """Where e is within 3 sigma of zero the bounds on Iz_B and Iyz_B may be optimistic: say so."""
+    rig, truth, series = beaver
+    assert not any("not distinguished from zero" in w for w in fit(series, rig).warnings)
+    small = dataclasses.replace(truth, values=dict(truth.values, e=0.005))
+    res = fit(simulate(rig, small, seed=1), rig)
+    assert any("not distinguished from zero" in w and "Iz_B" in w for w in res.warnings)
