@@ -3,7 +3,6 @@ replay reproduces the fits bit for bit; fit_to_json's derived angles; list; the 
 from __future__ import annotations
 
 import io
-import json
 import math
 
 import numpy as np

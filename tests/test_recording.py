@@ -19,7 +19,7 @@ from station.errors import RecordingError
 from station.recording import (RecordingWriter, latest_recording, read_recording, recover,
                                rig_metadata)
 from station.rig import Rig, dump_rig, load_preset
-from station.series import CHANNELS, ImuSeries
+from station.series import ImuSeries
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 100.0  # [Hz]
