@@ -31,9 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers.lineproto import LineDecoder, encode_line  # noqa: E402
 from drivers.ptydevice import PtyDevice  # noqa: E402
-from station.live import run_live  # noqa: E402
-from station.recording import RecordingWriter  # noqa: E402
-from station.rig import load_preset  # noqa: E402
+from station.live.session import run_live  # noqa: E402
+from station.io.recording import RecordingWriter  # noqa: E402
+from station.io.presets import load_preset  # noqa: E402
 
 
 def lines(n: int, rate: float, seed: int = 0) -> list[bytes]:

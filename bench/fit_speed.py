@@ -18,17 +18,18 @@ import time
 import numpy as np
 import scipy.optimize
 
-from station.estimate import _Problem, fit
-from station.model.variants import get_variant
-from station.rig import load_preset
-from station.simulate import preset_truth, simulate
-from station.start import start_parameters
+from station.estimation import Problem, fit
+from station.model import get_variant
+from station.io.presets import load_preset
+from station.io.presets import preset_truth
+from station.simulation import simulate
+from station.estimation.start import start_parameters
 
 
 def baseline(series, rig):
     """The same maximum-likelihood problem solved by scipy's least_squares with FD Jacobian."""
     model = get_variant("linear")
-    prob = _Problem(model, series, rig)
+    prob = Problem(model, series, rig)
     ps0 = start_parameters(model, rig, series, prob.grid)  # the same start values, timed too
     free = ps0.free_names()
     # weights: a first pass' noise estimate, as the ML relaxation does (one relaxation step)

@@ -13,10 +13,11 @@ import argparse
 
 import numpy as np
 
-from station.estimate import fit
-from station.rig import load_preset
+from station.estimation import fit
+from station.io.presets import load_preset
 from station.series import ImuSeries
-from station.simulate import preset_truth, simulate
+from station.io.presets import preset_truth
+from station.simulation import simulate
 
 NAMES = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")
 

@@ -10,12 +10,11 @@ removes it again.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
-from station.series import CHANNELS, ImuSeries
+CHANNELS: tuple[str, ...] = ("p", "q", "r", "ax", "ay", "az")
+"""The order of ImuSample.values: body rates [rad/s], then specific forces [m/s^2], in F_M."""
 
 
 @dataclass(frozen=True)
@@ -25,7 +24,7 @@ class ImuSample:
     seq : the device's packet counter, as sent (wrapping); None if the protocol has none
     t_acq : acquisition time as the device stamped it, unwrapped to a monotonic clock [s]
     t : time at which the physical signal occurred, t_acq - filter_delay [s]
-    values : (p, q, r [rad/s], ax, ay, az [m/s^2]) in F_M, order `station.series.CHANNELS`;
+    values : (p, q, r [rad/s], ax, ay, az [m/s^2]) in F_M, order CHANNELS;
         NaN where the device did not send a channel
     """
 
@@ -59,12 +58,3 @@ class DecoderStats:
     lost: int = 0
     duplicates: int = 0
     bytes: int = 0
-
-
-def to_series(samples: Iterable[ImuSample], meta: dict | None = None) -> ImuSeries:
-    """Samples as an `ImuSeries` (t, y, t_acq), in the order given."""
-    samples = list(samples)
-    t = np.array([s.t for s in samples], dtype=float)
-    t_acq = np.array([s.t_acq for s in samples], dtype=float)
-    y = np.array([s.values for s in samples], dtype=float).reshape(len(samples), len(CHANNELS))
-    return ImuSeries(t, y, t_acq, dict(meta or {}))

@@ -14,7 +14,10 @@ import serial
 
 import drivers  # noqa: F401 - registers sim:// with pyserial
 from drivers.sample import ImuSample
-from station.errors import DeviceError
+
+
+class PortError(OSError):
+    """A port could not be opened, or vanished; the message is one line ("cannot open X: reason")."""
 
 READ_SIZE = 4096  # [bytes] most read in one call when more is waiting
 
@@ -30,12 +33,12 @@ def open_port(url_or_device: str, baud: int = 115200, timeout: float = 0.1) -> s
 
     baud : line speed [bit/s]
     timeout : longest a read waits for data [s]
-    Raises DeviceError "cannot open <port>: <reason>".
+    Raises PortError "cannot open <port>: <reason>".
     """
     try:
         return serial.serial_for_url(url_or_device, baudrate=baud, timeout=timeout)
     except (serial.SerialException, OSError, ValueError) as e:
-        raise DeviceError(f"cannot open {url_or_device}: {_reason(e)}") from e
+        raise PortError(f"cannot open {url_or_device}: {_reason(e)}") from e
 
 
 def make_decoder(kind: str, filter_delay: float):
@@ -54,11 +57,12 @@ class Reader(threading.Thread):
 
     port : an open port (`open_port`); the Reader does not close it
     decoder : anything with feed(bytes) -> list[ImuSample]
-    samples : queue the samples are put on (a new queue.Queue if neither it nor on_sample is given)
+    samples : queue the samples are put on (a new queue.Queue if neither it nor on_sample is given,
+        and the decoder hands samples back)
     on_sample : called with each sample, in this thread
     send_first : bytes written to the port before reading (MAVLink's stream request)
 
-    When the port fails (unplugged), `error` is set to DeviceError "port <port> vanished: <reason>"
+    When the port fails (unplugged), `error` is set to PortError "port <port> vanished: <reason>"
     and the thread ends; `stop()` ends it cleanly and waits for it.
     """
 
@@ -99,7 +103,7 @@ class Reader(threading.Thread):
         except (serial.SerialException, OSError, TypeError, AttributeError) as e:
             # pyserial raises TypeError/AttributeError when the port is closed under a blocked read
             if not self._stopping.is_set():
-                self.error = DeviceError(f"port {self.port.port} vanished: {_reason(e)}")
+                self.error = PortError(f"port {self.port.port} vanished: {_reason(e)}")
                 self.error.__cause__ = e
             return None
 

@@ -13,7 +13,7 @@
     disconnect_after  device time [s] after which reads raise SerialException (unplugged)  never
 
 Device time tau starts at 0 when the port is opened (nothing is sent before). The swing
-(station.simulate.simulate_preset, or SWING_SOURCE) is resampled at the line rate,
+(SWING_SOURCE: the station registers its simulator there) is resampled at the line rate,
 t_k = t_0 + k / rate; line k carries seq k, t_us = round((t_k + rig.filter_delay) * 1e6), and is
 readable once tau = (now - t_open) * speed >= t_k - t_0.
 """
@@ -31,7 +31,9 @@ from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 from drivers.lineproto import encode_line
 
 SWING_SOURCE: Callable | None = None
-"""(preset: str, seconds: float, seed: int) -> (Rig, ImuSeries); None: station.simulate.simulate_preset."""
+"""(preset: str, seconds: float, seed: int) -> (rig, series): where the swings come from. The rig
+needs `filter_delay` [s], the series `t` [s] and `y` (N, 6); the station registers its simulator here
+(station.live). None: no device can be opened."""
 
 GARBAGE_MAX = 16  # [bytes]
 
@@ -174,11 +176,8 @@ def build_device(options: SimOptions, rig, series) -> SimDevice:
 def _swing(options: SimOptions):
     source = SWING_SOURCE
     if source is None:
-        try:
-            from station.simulate import simulate_preset as source
-        except ImportError as e:
-            raise SerialException(f"no swing to play: station.simulate.simulate_preset is not "
-                                  f"available ({e})") from e
+        raise SerialException("no swing to play: no swing source registered "
+                              "(import station.live, or set drivers.sim.SWING_SOURCE)")
     try:
         return source(options.preset, options.seconds, options.seed)
     except Exception as e:  # noqa: BLE001 - any failure to simulate is a port that cannot open

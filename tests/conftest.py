@@ -5,8 +5,11 @@ import functools
 
 import pytest
 
-from station.rig import load_preset
-from station.simulate import preset_truth, simulate
+import station.live  # noqa: F401 - registers the station's simulator as the sim:// swing source
+
+from station.io.presets import load_preset
+from station.io.presets import preset_truth
+from station.simulation import simulate
 
 
 @functools.lru_cache(maxsize=64)

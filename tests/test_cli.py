@@ -134,10 +134,11 @@ def test_fit_never_modifies_the_recording(capsys, recording):
 
 def test_import_round_trip_and_fit_latest(tmp_path, capsys, monkeypatch, rig_file):
     """station import writes recordings/<name>.mcap; `station fit latest` finds it."""
-    from station.recording import read_recording
+    from station.io.recording import read_recording
     monkeypatch.chdir(tmp_path)
-    from station.rig import load_preset
-    from station.simulate import preset_truth, simulate
+    from station.io.presets import load_preset
+    from station.io.presets import preset_truth
+    from station.simulation import simulate
     s = simulate(load_preset("beaver"), preset_truth("beaver"), seed=4, seconds=20)
     rows = "\n".join(",".join(f"{v:.9g}" for v in (ta, *y)) for ta, y in zip(s.t_acq, s.y))
     csv = write_csv(tmp_path, "Time,p,q,r,ax,ay,az\n" + rows + "\n", "swing.csv")
@@ -170,10 +171,11 @@ def test_fit_one_swing_of_a_recording_with_a_quiet_start(tmp_path, capsys):
     """8 s at rest, then the swing: `--swing 0` fits the detected swing alone; fitting the whole
     record says that the recording holds swings."""
     import numpy as np
-    from station.recording import RecordingWriter
-    from station.rig import load_preset
+    from station.io.recording import RecordingWriter
+    from station.io.presets import load_preset
     from station.series import ImuSeries
-    from station.simulate import preset_truth, simulate
+    from station.io.presets import preset_truth
+    from station.simulation import simulate
     rig, truth = load_preset("beaver"), preset_truth("beaver")
     s = simulate(rig, truth, seed=9, seconds=40)
     rng = np.random.default_rng(9)

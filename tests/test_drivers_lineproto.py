@@ -12,8 +12,7 @@ from hypothesis import strategies as st
 
 from drivers.lineproto import MAX_LINE, LineDecoder, checksum, encode_line
 from drivers.ptydevice import PtyDevice
-from drivers.serial_port import Reader, make_decoder, open_port
-from station.errors import DeviceError
+from drivers.serial_port import PortError, Reader, make_decoder, open_port
 
 PROPERTY = settings(derandomize=True, max_examples=300, deadline=None, database=None)
 
@@ -347,7 +346,7 @@ def test_line_protocol_through_a_pty_with_the_reader():
             device.unplug()
             reader.join(timeout=5)
             assert not reader.is_alive()
-            assert isinstance(reader.error, DeviceError)
+            assert isinstance(reader.error, PortError)
             assert str(reader.error).startswith(f"port {device.port_name} vanished: ")
 
 
@@ -364,7 +363,7 @@ def test_reader_stop_joins_cleanly_while_no_data_comes():
 
 
 def test_open_port_says_which_port_and_why():
-    with pytest.raises(DeviceError, match=r"^cannot open /dev/ttyNOSUCH0: No such file or directory$"):
+    with pytest.raises(PortError, match=r"^cannot open /dev/ttyNOSUCH0: No such file or directory$"):
         open_port("/dev/ttyNOSUCH0")
 
 

@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 
 from drivers.mavlink import MavlinkDecoder, request_interval_message
 from drivers.ptydevice import PtyDevice
-from drivers.serial_port import Reader, make_decoder, open_port
+from drivers.serial_port import PortError, Reader, make_decoder, open_port
 
 G = 9.80665
 

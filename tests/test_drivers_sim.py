@@ -1,7 +1,6 @@
 """sim://: a simulated IMU behind pyserial, played from a (here fake) simulated swing."""
 from __future__ import annotations
 
-import sys
 
 import numpy as np
 import pytest
@@ -10,9 +9,8 @@ import serial
 import drivers  # noqa: F401 - registers sim://
 import drivers.sim as sim
 from drivers.lineproto import LineDecoder
-from drivers.sample import to_series
-from drivers.serial_port import Reader, make_decoder, open_port
-from station.errors import DeviceError
+from drivers.serial_port import PortError, Reader, make_decoder, open_port
+from station.live.pipeline import samples_to_series as to_series
 from station.rig import Rig
 from station.series import ImuSeries
 
@@ -137,7 +135,7 @@ def test_disconnect_after_raises_and_the_reader_reports_a_device_error(swing):
     with port, reader:
         reader.join(timeout=5)
         assert not reader.is_alive()
-    assert isinstance(reader.error, DeviceError)
+    assert isinstance(reader.error, PortError)
     assert str(reader.error).startswith(f"port {url} vanished: device disconnected")
     samples = [reader.samples.get_nowait() for _ in range(reader.samples.qsize())]
     assert [s.seq for s in samples] == list(range(40))                   # t < 2 s of device time
@@ -207,14 +205,13 @@ def test_writes_are_accepted_and_recorded(swing):
     ("colour=red", "unknown option 'colour'"),
 ])
 def test_bad_options_say_which(swing, query, message):
-    with pytest.raises(DeviceError, match=f"^cannot open sim://beaver\\?{query}: {message}"):
+    with pytest.raises(PortError, match=f"^cannot open sim://beaver\\?{query}: {message}"):
         open_port(f"sim://beaver?{query}")
 
 
-def test_without_station_simulate_the_port_cannot_open(monkeypatch):
+def test_without_a_swing_source_the_port_cannot_open(monkeypatch):
     monkeypatch.setattr(sim, "SWING_SOURCE", None)
-    monkeypatch.setitem(sys.modules, "station.simulate", None)      # import fails
-    with pytest.raises(serial.SerialException, match="station.simulate.simulate_preset is not available"):
+    with pytest.raises(serial.SerialException, match="no swing source registered"):
         serial.serial_for_url("sim://beaver")
 
 
@@ -222,5 +219,5 @@ def test_a_failing_swing_source_is_a_port_that_cannot_open(monkeypatch):
     def unknown(name, seconds, seed):
         raise KeyError(name)
     monkeypatch.setattr(sim, "SWING_SOURCE", unknown)
-    with pytest.raises(DeviceError, match="^cannot open sim://cessna: cannot simulate preset 'cessna'"):
+    with pytest.raises(PortError, match="^cannot open sim://cessna: cannot simulate preset 'cessna'"):
         open_port("sim://cessna")

@@ -8,11 +8,13 @@ import pytest
 
 from conftest import beaver_swing
 from station.errors import DataError, FitError
-from station.estimate import FitOptions, _info, _Problem, fit
-from station.model.variants import LinearModel
-from station.rig import load_preset
+from station.estimation import FitOptions, Problem, fit
+from station.estimation.problem import information
+from station.model.linear import LinearModel
+from station.io.presets import load_preset
 from station.series import ImuSeries
-from station.simulate import preset_truth, simulate
+from station.io.presets import preset_truth
+from station.simulation import simulate
 
 INERTIA = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")
 
@@ -117,13 +119,13 @@ def test_fit_does_not_mutate_inputs(beaver):
 
 def test_information_matrix_is_symmetric_positive_definite(beaver):
     rig, truth, series = beaver
-    prob = _Problem(LinearModel(), series, rig)
-    from station.simulate import truth_parameters
+    prob = Problem(LinearModel(), series, rig)
+    from station.simulation import truth_parameters
     ps = truth_parameters(rig, truth)
     free = ps.free_names()
     y0, S = prob.evaluate(ps, free)
     v = prob.residuals(y0)
-    Mi, _ = _info(S, v, prob.noise_var(v), prob.mask)
+    Mi, _ = information(S, v, prob.noise_var(v), prob.mask)
     assert np.allclose(Mi, Mi.T)
     assert np.linalg.eigvalsh(Mi / np.sqrt(np.outer(np.diag(Mi), np.diag(Mi)))).min() > 0
 
@@ -173,7 +175,7 @@ def test_divergence_is_reported(beaver):
 def test_joint_fit_of_two_swings_shares_the_inertia():
     """Two swings of one aircraft (different pushes and noise): shared r, e, Iy_B, Iz_B, Iyz_B,
     each swing its own initial state and biases; the shared sigmas shrink by about 1/sqrt(2)."""
-    from station.estimate import fit_joint
+    from station.estimation import fit_joint
     rig = load_preset("beaver")
     truth = preset_truth("beaver")
     other = dict(truth.values, sigma_0=-0.012, psi_0=-0.025, theta_dot_0=0.008, bias_r=-3e-5)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from station.errors import DataError
-from station.importers import G0, import_csv, parse_map
-from station.rig import load_preset
+from station.io.importers import G0, import_csv, parse_map
+from station.io.presets import load_preset
 
 CRAZYFLIE = Path("/work/shared/realdata/crazyflie-bifilar/BaseModel/BaseModel_Izz_Log-1.csv")
 GYRO_MAP = {"p": ("wx", None), "q": ("wy", None), "r": ("wz", None)}

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from station import results_io
+from station.estimation import derived
+from station.io import results as results_io
 from station.cli import cli as standalone_cli
-from station.live import StatusLine, run_replay
-from station.recording import read_recording
-from station.rig import load_preset
-from station.simulate import preset_truth
-from station.viz import read_rrd
+from station.live.session import StatusLine, run_replay
+from station.io.recording import read_recording
+from station.io.presets import load_preset
+from station.io.presets import preset_truth
+from rrd import read_rrd
 
 URL = "sim://beaver?speed=max&seed=3&seconds=41"
 SECONDS = 40.0
@@ -112,15 +113,15 @@ def test_fit_to_json_derives_the_imu_angles_in_degrees(recorded):
     out, _, _ = recorded
     fit = results_io.read_fits(results_io.fits_path(out))[0]["fit"]
     ps = fit["parameters"]
-    rho = [ps[n]["value"] for n in results_io.RHO_NAMES]
-    for name, rho_name in zip(results_io.ANGLE_NAMES, ("rho_z_M", "rho_y_M", "rho_x_M")):
+    rho = [ps[n]["value"] for n in derived.RHO_NAMES]
+    for name, rho_name in zip(derived.ANGLE_NAMES, ("rho_z_M", "rho_y_M", "rho_x_M")):
         a = ps[name]
         assert a["status"] == "derived" and a["unit"] == "deg"
         # nominal orientation zero: small angles equal the rotation vector's components
         assert a["value"] == pytest.approx(math.degrees(ps[rho_name]["value"]), abs=0.01)  # to first order
         assert a["sigma"] == pytest.approx(math.degrees(ps[rho_name]["sigma"]), rel=0.05)
-    assert results_io.imu_angles(rho, load_preset("beaver")) == pytest.approx(
-        [ps[n]["value"] for n in results_io.ANGLE_NAMES])
+    assert derived.imu_angles(rho, load_preset("beaver")) == pytest.approx(
+        [ps[n]["value"] for n in derived.ANGLE_NAMES])
     excluded = [p for p in ps.values() if p["status"] in ("fixed", "excluded")]
     assert excluded and all(p["sigma"] is None for p in excluded)
     assert fit["residual_rms"]["q"] > 0

@@ -19,13 +19,13 @@ from click.testing import CliRunner
 from drivers.lineproto import LineDecoder, encode_line
 from drivers.ptydevice import PtyDevice
 from drivers.sim import SimOptions, build_device
-from station import results_io
+from station.io import results as results_io
 from station.cli import cli as standalone_cli
 from station.errors import RecordingError
-from station.live import EXIT_DEVICE_GONE, STOP_DEVICE, STOP_SECONDS, run_live
-from station.recording import read_recording
-from station.rig import load_preset
-from station.simulate import simulate_preset
+from station.live.session import EXIT_DEVICE_GONE, STOP_DEVICE, STOP_SECONDS, run_live
+from station.io.recording import read_recording
+from station.io.presets import load_preset
+from station.io.presets import simulate_preset
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -220,7 +220,7 @@ def test_mavlink_asks_for_the_imu_stream_on_open_and_records_highres_imu(tmp_pat
 def test_a_silent_device_ends_the_run_with_everything_kept(tmp_path):
     """The port stays open but the device stops sending: the file is finished with every sample,
     and the run ends like a vanished port (exit code 3) with a clear message."""
-    from station.live import STOP_SILENT
+    from station.live.session import STOP_SILENT
     out = tmp_path / "silent.mcap"
     summary = run_live("sim://beaver?speed=max&seed=8&seconds=6", load_preset("beaver"), out_path=out,
                        seconds=60.0, status_stream=None, result_stream=None, silence_timeout=0.5)

@@ -9,11 +9,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from station import frames
-from station.estimate import _Problem
+from station.estimation import Problem
 from station.model import generated
-from station.model.variants import G0, Grid, LinearModel, batch
-from station.rig import load_preset
-from station.simulate import preset_truth, simulate, truth_parameters
+from station.constants import G0
+from station.model.contract import batch
+from station.model.linear import LinearModel
+from station.model.propagate import Grid
+from station.io.presets import load_preset
+from station.io.presets import preset_truth
+from station.simulation import simulate, truth_parameters
 
 angles = st.floats(-3.0, 3.0)
 
@@ -93,7 +97,7 @@ def test_sensitivities_agree_with_finite_differences(beaver):
     """Complex-step sensitivities vs central finite differences, every free parameter."""
     rig, truth, series = beaver
     m = LinearModel()
-    prob = _Problem(m, series.window(0, 10), rig)
+    prob = Problem(m, series.window(0, 10), rig)
     ps = truth_parameters(rig, truth)
     free = ps.free_names()
     _, S = prob.evaluate(ps, free)
@@ -124,7 +128,7 @@ def test_nonuniform_times_use_hermite_interpolation(beaver):
 
 @pytest.mark.parametrize("name", ["linear"])
 def test_variant_registry(name):
-    from station.model.variants import get_variant
+    from station.model import get_variant
     assert get_variant(name).name == name
 
 
@@ -132,24 +136,3 @@ def test_generated_module_has_arms_variant():
     M, K = generated.arms_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0, 0.0)
     M0, K0 = generated.linear_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0)
     assert np.allclose(M, M0) and np.allclose(K, K0)
-
-
-def test_compiled_output_equation_equals_the_reference(beaver):
-    """propagate.observe_kernel (used by the estimator) == LinearModel.observe (numpy reference),
-    complex parts (the complex-step sensitivities) included."""
-    rig, truth, series = beaver
-    m = LinearModel()
-    vals = truth_parameters(rig, truth).values()
-    v = {k: np.full(3, x, dtype=complex) for k, x in vals.items()}
-    v["Iz_B"][1] += 1e-20j
-    v["rho_x_M"][2] += 1e-20j
-    v = batch(v)
-    t = series.t[:200]
-    y_fast = m.outputs(v, t, rig)
-    sy = m.system(v, rig)
-    from station.model.propagate import propagate
-    g = Grid.for_times(t)
-    xs, ws, member = propagate(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, g.h, g.n_steps)
-    y_ref = m.observe(v, sy, xs[member][:, :200], rig)
-    assert np.allclose(y_fast.real, y_ref.real, rtol=0, atol=1e-13)
-    assert np.allclose(y_fast.imag, y_ref.imag, rtol=1e-10, atol=1e-40)

@@ -16,12 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from station.estimate import fit
-from station.importers import import_csv, parse_map
-from station.model.variants import G0, Grid, get_variant
-from station.rig import Rig, load_rig
+from station.estimation import fit
+from station.io.importers import import_csv, parse_map
+from station.constants import G0
+from station.model import get_variant
+from station.model.propagate import Grid
+from station.io.rigfile import load_rig
+from station.rig import Rig
 from station.series import ImuSeries
-from station.start import start_parameters
+from station.estimation.start import start_parameters
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("STATION_REALDATA", REPO.parent / "shared/realdata/crazyflie-bifilar"))

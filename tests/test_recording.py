@@ -14,11 +14,13 @@ import pytest
 from mcap.writer import CompressionType, Writer
 
 import station
-from station import recording
+from station.io import recording
 from station.errors import RecordingError
-from station.recording import (RecordingWriter, latest_recording, read_recording, recover,
+from station.io.recording import (RecordingWriter, latest_recording, read_recording, recover,
                                rig_metadata)
-from station.rig import Rig, dump_rig, load_preset
+from station.io.presets import load_preset
+from station.io.rigfile import dump_rig
+from station.rig import Rig
 from station.series import ImuSeries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -202,8 +204,8 @@ def test_write_flushes_each_second_of_wall_time(tmp_path, rig, monkeypatch):
 KILLED_WRITER = textwrap.dedent("""
     import os, sys
     import numpy as np
-    from station.recording import RecordingWriter
-    from station.rig import load_preset
+    from station.io.recording import RecordingWriter
+    from station.io.presets import load_preset
     w = RecordingWriter(sys.argv[1], load_preset("beaver"), {"driver": "sim"})
     n = int(sys.argv[2])
     for i in range(n):

@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from station.errors import RigFileError, StationError
-from station.rig import (DEFAULT_FILTER_DELAY, DEFAULT_ORIENTATION_DEG, DEFAULT_RESOLUTION, Rig,
-                         dump_rig, load_preset, load_rig, parse_rig, preset_path, presets)
+from station.io.presets import load_preset, preset_path, presets
+from station.io.rigfile import dump_rig, load_rig, parse_rig
+from station.rig import DEFAULT_FILTER_DELAY, DEFAULT_ORIENTATION_DEG, DEFAULT_RESOLUTION, Rig
 
 GOOD = """\
 version = 1

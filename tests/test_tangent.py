@@ -7,20 +7,23 @@ import numpy as np
 import pytest
 
 from conftest import beaver_swing
-from station.estimate import _Problem
-from station.model.variants import LinearModel
+from station.estimation import Problem
+from station.model.contract import Variant
+from station.model.linear import LinearModel
 from station.params import FREE
-from station.rig import load_preset
+from station.io.presets import load_preset
 from station.series import ImuSeries
-from station.simulate import preset_truth, simulate, truth_parameters
+from station.io.presets import preset_truth
+from station.simulation import simulate, truth_parameters
 
 RTOL = 1e-8
 
 
-def assert_same_sensitivities(prob: _Problem, ps, free):
+def assert_same_sensitivities(prob: Problem, ps, free):
     """Tangent (the estimator's hook) == complex step, parameter by parameter; y0 equal too."""
     y_t, S_t = prob.evaluate(ps, free)
-    y_c, S_c = prob.evaluate_complex_step(ps, free)
+    # the contract's default derivative: complex step through the variant's outputs
+    y_c, S_c = Variant.sensitivities(prob.model, ps.values(), free, prob.t, prob.rig, prob.grid)
     assert S_t.shape == S_c.shape == (len(free),) + y_c.shape
     np.testing.assert_allclose(y_t, y_c, rtol=0, atol=1e-13 * np.abs(y_c).max())
     for k, n in enumerate(free):
@@ -41,7 +44,7 @@ ALL_OUTPUT = ("y_M", "bias_ax", "bias_ay", "bias_az")
 
 def test_beaver_swing_every_parameter():
     rig, series = beaver_swing(0)
-    prob = _Problem(LinearModel(), series, rig)
+    prob = Problem(LinearModel(), series, rig)
     ps = with_free(truth_parameters(rig, preset_truth("beaver")), ALL_OUTPUT)
     # off the truth, so that no term vanishes by symmetry
     ps = ps.with_values({"e": 0.03, "Iyz_B": 40.0, "rho_x_M": 0.01, "R_l": 2.38})
@@ -57,7 +60,7 @@ def test_irregular_sample_times_with_gaps():
     t = series.t[keep] + rng.uniform(-0.01, 0.01, keep.sum())
     t[0] = series.t[0]
     irregular = ImuSeries(t, series.y[keep], None, {})
-    prob = _Problem(LinearModel(), irregular, rig)
+    prob = Problem(LinearModel(), irregular, rig)
     u = (prob.t - prob.grid.t0) / prob.grid.h
     assert np.abs(u - np.rint(u)).max() > 1e-3  # samples off the grid: Hermite interpolation
     ps = truth_parameters(rig, preset_truth("beaver"))
@@ -66,7 +69,7 @@ def test_irregular_sample_times_with_gaps():
 
 def test_linear_damping_freed():
     rig, series = beaver_swing(0)
-    prob = _Problem(LinearModel(), series, rig)
+    prob = Problem(LinearModel(), series, rig)
     ps = with_free(truth_parameters(rig, preset_truth("beaver")), ("cX", "cY", "cN", "cM"))
     ps = ps.with_values({"cX": 0.02, "cN": 0.3, "cM": 0.1})
     free = ps.free_names()
@@ -79,7 +82,7 @@ def test_imu_orientation(orientation):
     rig = dataclasses.replace(load_preset("beaver"), imu_orientation_deg=orientation)
     truth = preset_truth("beaver")
     series = simulate(rig, truth, seed=2, seconds=20.0)
-    prob = _Problem(LinearModel(), series, rig)
+    prob = Problem(LinearModel(), series, rig)
     ps = with_free(truth_parameters(rig, truth), ALL_OUTPUT)
     assert_same_sensitivities(prob, ps, ps.free_names())
 
@@ -87,7 +90,7 @@ def test_imu_orientation(orientation):
 def test_subset_of_free_parameters_and_no_structure():
     """Only initial-state and output parameters free: no structure columns (empty arrays)."""
     rig, series = beaver_swing(0)
-    prob = _Problem(LinearModel(), series, rig)
+    prob = Problem(LinearModel(), series, rig)
     ps = truth_parameters(rig, preset_truth("beaver"))
     assert_same_sensitivities(prob, ps, ["bias_q", "psi_0", "theta_dot_0", "rho_z_M"])
     assert_same_sensitivities(prob, ps, ["Iz_B", "bias_r"])

@@ -6,10 +6,12 @@ import socket
 import numpy as np
 import pytest
 
-from station.fitresult import FitResult, Iteration, LabelledMatrix
+from station.estimation.result import FitResult, Iteration, LabelledMatrix
 from station.params import FIXED, Parameter, ParameterSet
 from station.series import CHANNELS, ImuSeries
-from station.viz import CONVERGENCE_PARAMS, Viz, VizError, open_sink, read_rrd, read_scalars
+from rrd import read_rrd, read_scalars
+from station.io.presets import load_preset
+from station.viz import CONVERGENCE_PARAMS, Viz, VizError, open_sink
 
 rr = pytest.importorskip("rerun")
 
@@ -80,7 +82,7 @@ def test_save_round_trip(tmp_path):
     viz.log_samples(series.t[-1], series.y[-1])  # one sample, the live path
     viz.log_swing_state(0.0, "settling")
     viz.log_swing_state(0.2, "swinging", amplitude=0.05)
-    viz.log_fit(fit, swing_index=3)
+    viz.log_fit(fit, load_preset("beaver"), swing_index=3)
     viz.log_text("fit done", level="WARN")
     viz.close()
 
@@ -163,7 +165,7 @@ def test_off_does_nothing(tmp_path, monkeypatch):
     assert isinstance(viz, Viz) and viz.mode == "off" and viz.path is None
     viz.log_samples(series.t, series.y)
     viz.log_swing_state(0.0, "swinging", 0.1)
-    viz.log_fit(fake_fit(series))
+    viz.log_fit(fake_fit(series), load_preset("beaver"))
     viz.log_text("nothing")
     viz.flush()
     viz.close()

@@ -24,38 +24,65 @@ over every sample for every parameter.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 import scipy.linalg
 
+from .equations import damping
 
-@numba.njit(cache=True)
-def _damping(x, jac, dc, w):
-    """Generalized damping force per unit mass w (4,) for state x (8,).
 
-    jac (2, 4): rows map q' to the c.g. velocity along X_B and Y_B [m/s];
-    dc (8,): quadratic dX [1/m], dY [1/m], dN [m^2], dM [m^2]; linear cX, cY [1/s], cN, cM [m^2/s].
-    """
-    vx = 0j
-    vy = 0j
-    for k in range(4):
-        vx += jac[0, k] * x[4 + k]
-        vy += jac[1, k] * x[4 + k]
-    sx = 1.0 if vx.real >= 0 else -1.0
-    sy = 1.0 if vy.real >= 0 else -1.0
-    pr = x[6]
-    qr = x[7]
-    sp = 1.0 if pr.real >= 0 else -1.0
-    sq = 1.0 if qr.real >= 0 else -1.0
-    fx = -(dc[0] * vx * vx * sx + dc[4] * vx)
-    fy = -(dc[1] * vy * vy * sy + dc[5] * vy)
-    fn = -(dc[2] * pr * pr * sp + dc[6] * pr)
-    fm = -(dc[3] * qr * qr * sq + dc[7] * qr)
-    for k in range(4):
-        w[k] = jac[0, k] * fx + jac[1, k] * fy
-    w[2] += fn
-    w[3] += fm
+@dataclass(frozen=True)
+class Grid:
+    """The uniform integration grid: t0 [s], step h [s], n_steps."""
 
+    t0: float
+    h: float
+    n_steps: int
+
+    @classmethod
+    def for_times(cls, t: np.ndarray, max_step: float = 0.05) -> "Grid":
+        """A grid covering t whose step divides the median sample interval and is at most max_step [s].
+
+        Uniformly sampled data then fall on grid nodes exactly; other samples are reached by cubic
+        Hermite interpolation of the state (error ~ (omega h)^4 / 384). With the ETD3 integrator the
+        discretisation error at h = 0.05 s is below 0.5 % of the resolution.
+        """
+        dt = np.diff(t)
+        med = float(np.median(dt)) if dt.size else max_step
+        h = med / max(1, int(np.ceil(med / max_step - 1e-9)))
+        n = int(np.ceil((t[-1] - t[0]) / h - 1e-9)) + 1
+        return cls(float(t[0]), h, max(n, 1))
+
+    def nodes(self, t: np.ndarray) -> np.ndarray | None:
+        """Grid node index of every sample time t (N,) [s], or None if some sample lies between nodes."""
+        u = (t - self.t0) / self.h
+        node = np.rint(u).astype(int)
+        if np.all(np.abs(u - node) < 1e-9):
+            return np.clip(node, 0, self.n_steps)
+        return None
+
+    def hermite(self, t: np.ndarray, z: np.ndarray, zd: np.ndarray, axis: int = 0) -> np.ndarray:
+        """Cubic Hermite interpolation to the sample times t (N,) [s] of values z on the grid nodes
+        and their time derivatives zd (same shape; the node axis is `axis`): the result has N along it.
+
+        A polynomial in z and zd: complex-step and tangent arguments pass through unchanged.
+        """
+        u = (t - self.t0) / self.h
+        idx = np.clip(np.floor(u).astype(int), 0, max(self.n_steps - 1, 0))
+        s = np.clip(u - idx, 0.0, 1.0)
+        shape = [1] * z.ndim
+        shape[axis] = s.size
+        s = s.reshape(shape)
+        h00 = 2 * s ** 3 - 3 * s ** 2 + 1
+        h10 = s ** 3 - 2 * s ** 2 + s
+        h01 = -2 * s ** 3 + 3 * s ** 2
+        h11 = s ** 3 - s ** 2
+        nxt = np.minimum(idx + 1, self.n_steps)
+        at = lambda a, i: np.take(a, i, axis=axis)  # noqa: E731
+        return (h00 * at(z, idx) + h10 * self.h * at(zd, idx)
+                + h01 * at(z, nxt) + h11 * self.h * at(zd, nxt))
 
 @numba.njit(cache=True)
 def _etd3_close(base, gam2, gam3, wm, w, wn, first, out):
@@ -89,7 +116,7 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
         for i in range(8):
             x[i] = x0[b, i]
         for n in range(n_steps + 1):
-            _damping(x, jac[b], dc[b], w)
+            damping(x, jac[b], dc[b], w)
             for i in range(8):
                 xs[b, n, i] = x[i]
             for k in range(4):
@@ -110,52 +137,11 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
             for k in range(4):
                 wp[k] = 2.0 * w[k] - wm[k]
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, xp)   # predictor
-            _damping(xp, jac[b], dc[b], wp)
+            damping(xp, jac[b], dc[b], wp)
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, x)    # corrector
             for k in range(4):
                 wm[k] = w[k]
     return xs, ws
-
-
-@numba.njit(cache=True)
-def observe_kernel(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
-    """Output equation (6) for states xs (K, N, 8); batch member b reads trajectory member[b].
-
-    The compiled twin of station.model.variants.LinearModel.observe (the numpy reference the
-    simulator uses; a test holds them equal). Returns y (B, N, 6) in F_M [rad/s, m/s^2].
-    """
-    nb = member.shape[0]
-    n_s = xs.shape[1]
-    y = np.empty((nb, n_s, 6), dtype=np.complex128)
-    w = np.empty(4, dtype=np.complex128)
-    qdd = np.empty(4, dtype=np.complex128)
-    ob = np.empty(3, dtype=np.complex128)
-    fb = np.empty(3, dtype=np.complex128)
-    for b in range(nb):
-        xm, ym, zm = pos[b, 0], pos[b, 1], pos[b, 2]
-        for n in range(n_s):
-            x = xs[member[b], n]
-            _damping(x, jac[b], dc[b], w)
-            for i in range(4):
-                acc = 0j
-                for j in range(4):
-                    acc += A[b, i, j] * x[j] + Minv[b, i, j] * w[j]
-                qdd[i] = acc
-            ob[0] = 0j
-            ob[1] = x[7]
-            ob[2] = x[6]
-            fb[0] = R_o * qdd[0] + zm * qdd[3] - ym * qdd[2] + g * x[3]
-            fb[1] = -R_l[b] * qdd[1] + xm * qdd[2]
-            fb[2] = -xm * qdd[3] - g
-            for i in range(3):
-                acc_w = bias[b, i]
-                acc_f = bias[b, 3 + i]
-                for j in range(3):
-                    acc_w += c_mb[b, i, j] * ob[j]
-                    acc_f += c_mb[b, i, j] * fb[j]
-                y[b, n, i] = acc_w
-                y[b, n, 3 + i] = acc_f
-    return y
 
 
 def discretise3(F: np.ndarray, G: np.ndarray, h: float):

@@ -19,14 +19,11 @@ closed (counts of bad, lost and duplicate samples in its metadata), a swing stil
 """
 from __future__ import annotations
 
-import math
 import queue
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
@@ -34,25 +31,20 @@ from typing import IO, Any
 import numpy as np
 
 from drivers.sample import ImuSample
-from .errors import DeviceError, RecordingError, StationError
-from .recording import RecordingWriter, read_recording
-from .results_io import enter_marks, fits_path, fit_to_json, read_fits, swing_entry, write_fits
-from .rig import Rig
-from .series import ImuSeries
-from .swings import DetectorOptions, Swing, SwingDetector, SwingEvent
 
-VIZ_INTERVAL = 0.01
-"""[s] samples go to Rerun at most this often, as soon as they come when the last batch is older
-(10 ms: a frame of the viewer; the latency stays under it plus the processing time)."""
-FLUSH_INTERVAL = 1.0   # [s] of wall time: the recording is fsynced at least this often
-STATUS_TTY_INTERVAL = 0.25   # [s] between carriage-return updates of the status line on a terminal
-STATUS_LINE_INTERVAL = 5.0   # [s] between plain status lines when the stream is not a terminal
+from ..errors import DeviceError, RecordingError, StationError
+from ..io.recording import RecordingWriter, read_recording
+from ..io.results import enter_marks, fits_path, read_fits
+from ..rig import Rig
+from ..swings import DetectorOptions, SwingDetector
+from .pipeline import Pipeline, _counts
+from .status import StatusLine
+
 WALL_GRACE = 5.0       # [s] `seconds` also ends a run this long past it on the wall clock
 SILENCE_TIMEOUT = 5.0  # [s] of wall time without a sample, once samples came: the device stopped sending
 FIRST_TIMEOUT = 10.0   # [s] of wall time without any sample after opening: wrong port, baud or driver
 QUEUE_WAIT = 0.05      # [s] longest the main loop sleeps on an empty queue
 EXIT_DEVICE_GONE = 3   # exit code when the device vanished
-_RECENT_S = 10.0       # [s] of samples kept before a swing start (an "already swinging" start is in the past)
 
 # why a run ended
 STOP_REQUESTED = "stopped"       # stop_event (Ctrl-C, SIGTERM)
@@ -91,75 +83,6 @@ class LiveSummary:
         return EXIT_DEVICE_GONE if self.stop_reason in (STOP_DEVICE, STOP_SILENT) else 0
 
 
-# --------------------------------------------------------------------------- terminal output
-
-
-class StatusLine:
-    """The one-line live status: rewritten in place on a terminal, a plain line every few seconds else."""
-
-    def __init__(self, stream: IO[str] | None) -> None:
-        self.stream = stream
-        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
-        self._shown = False
-        self._last = -math.inf
-
-    def update(self, text: str, now: float, force: bool = False) -> None:
-        if self.stream is None:
-            return
-        interval = STATUS_TTY_INTERVAL if self.tty else STATUS_LINE_INTERVAL
-        if not force and now - self._last < interval:
-            return
-        self._last = now
-        if self.tty:
-            self.stream.write("\r" + text + "\x1b[K")
-            self._shown = True
-        else:
-            self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def message(self, text: str) -> None:
-        """A line of its own (the status line is cleared first and redrawn at the next update)."""
-        if self.stream is None:
-            return
-        self.clear()
-        self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def clear(self) -> None:
-        if self.tty and self._shown and self.stream is not None:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
-            self._shown = False
-
-
-RESULT_PARAMS: tuple[tuple[str, str, str], ...] = (
-    ("r", "m", "{:.4f}"), ("e", "m", "{:.4f}"),
-    ("Iy_B", "kg m^2", "{:.1f}"), ("Iz_B", "kg m^2", "{:.1f}"), ("Iyz_B", "kg m^2", "{:.1f}"))
-
-
-def result_line(entry: Mapping[str, Any]) -> str:
-    """One line of the result table for a .fits.json entry."""
-    head = (f"swing {entry['swing']}: {entry['t_start']:7.2f} - {entry['t_end']:7.2f} s "
-            f"({entry['reason']}, {entry['samples']} samples)")
-    if entry["status"] == "discarded":
-        return f"{head}  discarded: shorter than the minimum swing length"
-    if entry["status"] == "failed":
-        return f"{head}  fit failed: {entry['error']}"
-    fit = entry["fit"]
-    parts = []
-    for name, unit, fmt in RESULT_PARAMS:
-        p = fit["parameters"].get(name)
-        if p is None or p["value"] is None:
-            continue
-        sigma = "" if p["sigma"] is None else f" +- {p['sigma']:.2g}"
-        parts.append(f"{name} = {fmt.format(p['value'])}{sigma} {unit}")
-    conv = "converged" if fit["converged"] else "NOT converged"
-    return f"{head}  " + "  ".join(parts) + f"  [{conv}, {fit['iterations']} it]"
-
-
-# --------------------------------------------------------------------------- the pipeline
-
-
 class _Batches:
     """Stands in for the decoder in the Reader: feeds it and queues each read's samples as one batch,
     stamped with the time the read returned (one queue operation per read, not per sample)."""
@@ -180,215 +103,6 @@ class _Batches:
         return []
 
 
-class Pipeline:
-    """Recording, swing detection, fitting and display of a stream of samples (one thread drives it).
-
-    rig : the rig the samples were recorded on
-    writer : the recording to write every sample to; None for a replay
-    detector : the swing detector
-    viz : a station.viz.Viz (mode "off" for none)
-    fits_out : where to write the .fits.json; None: nowhere
-    model : estimator model variant
-    """
-
-    def __init__(self, rig: Rig, writer: RecordingWriter | None, detector: SwingDetector, viz,
-                 fits_out: Path | None, status: StatusLine, results: IO[str] | None,
-                 model: str = "linear", latency_log: list[float] | None = None) -> None:
-        self.rig = rig
-        self.writer = writer
-        self.detector = detector
-        self.viz = viz
-        self.fits_out = fits_out
-        self.status = status
-        self.results = results
-        self.model = model
-        self.latency_log = latency_log
-        self.samples = 0
-        self.rejected = 0
-        self.t_first: float | None = None
-        self.entries: list[dict[str, Any]] = []
-        self._recent: deque[tuple[float, float, tuple]] = deque()
-        self._swing: list[tuple[float, float, tuple]] | None = None
-        self._swing_index = 0
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fit")
-        self._fits: list[tuple[int, Swing, int, Future]] = []   # index, swing, samples, fit
-        self._viz_t: list[float] = []
-        self._viz_y: list[tuple] = []
-        self._viz_arrivals: list[tuple[float, int]] = []
-        self._viz_last = -math.inf
-        self._wall_start = time.monotonic()
-        self._rate_marks: deque[tuple[float, int]] = deque()
-        self._flushed_at = time.monotonic()
-        self._flushed_samples = 0
-        self._header_printed = False
-
-    # -- samples ---------------------------------------------------------------------------------
-
-    def process(self, samples: Iterable[ImuSample], arrived: float | None = None,
-                t_limit: float | None = None) -> bool:
-        """Take samples in arrival order; False (and the rest not taken) once t_limit [s] is passed.
-
-        arrived : wall time (time.monotonic) the samples were read [s], for the latency figures
-        t_limit : samples later than t_first + t_limit are not taken
-        """
-        n0 = self.samples
-        ok = True
-        for s in samples:
-            values = s.values
-            if any(math.isinf(v) for v in values) or not (math.isfinite(s.t) and math.isfinite(s.t_acq)):
-                self.rejected += 1   # a recording holds finite values or NaN (absent) only
-                continue
-            if self.t_first is None:
-                self.t_first = s.t
-            if t_limit is not None and s.t - self.t_first > t_limit:
-                ok = False
-                break
-            if self.writer is not None:
-                self.writer.write(s.t, s.t_acq, values, s.seq)
-            self.samples += 1
-            row = (s.t, s.t_acq, values)
-            self._recent.append(row)
-            while self._recent[0][0] < s.t - _RECENT_S:
-                self._recent.popleft()
-            if self._swing is not None:
-                self._swing.append(row)
-            self._viz_t.append(s.t)
-            self._viz_y.append(values)
-            for event in self.detector.feed(s.t, values):
-                self._on_event(event)
-        if self.samples > n0:
-            if arrived is not None:
-                self._viz_arrivals.append((arrived, self.samples - n0))
-        return ok
-
-    def _on_event(self, event: SwingEvent) -> None:
-        self.viz.log_swing_state(event.t, f"{event.kind} ({event.reason})", event.amplitude)
-        if event.kind == "started":
-            t0 = event.t
-            self._swing = [r for r in self._recent if r[0] >= t0]
-            return
-        if event.kind not in ("ended", "discarded") or event.swing is None:
-            return
-        swing = event.swing
-        rows = [r for r in (self._swing or []) if swing.t_start <= r[0] <= swing.t_end]
-        self._swing = None
-        k = self._swing_index
-        self._swing_index += 1
-        if event.kind == "discarded":
-            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, len(rows),
-                                        status="discarded"))
-            return
-        series = ImuSeries(np.array([r[0] for r in rows], dtype=float),
-                           np.array([r[2] for r in rows], dtype=float).reshape(len(rows), 6),
-                           np.array([r[1] for r in rows], dtype=float), {"swing": k})
-        self.viz.log_swing_state(swing.t_end, f"fitting swing {k}")
-        self._fits.append((k, swing, len(rows), self._pool.submit(self._fit, series)))
-
-    def _fit(self, series: ImuSeries):
-        from .estimate import fit
-        return fit(series, self.rig, model=self.model)
-
-    def _add_entry(self, entry: dict[str, Any]) -> None:
-        self.entries.append(entry)
-        self.entries.sort(key=lambda e: e["swing"])
-        if self.fits_out is not None:
-            write_fits(self.fits_out, self.entries)
-        if self.results is not None:
-            self.status.clear()
-            self.results.write(result_line(entry) + "\n")
-            self.results.flush()
-
-    # -- housekeeping ----------------------------------------------------------------------------
-
-    def tick(self, now: float | None = None, force_viz: bool = False) -> None:
-        """Send due samples to Rerun, collect finished fits, fsync the recording when a second is up."""
-        now = time.monotonic() if now is None else now
-        if self._viz_t and (force_viz or now >= self._viz_last + VIZ_INTERVAL):
-            self.flush_viz(now)
-        self.collect_fits()
-        if self.writer is not None and self.writer.samples > self._flushed_samples \
-                and now - self._flushed_at >= FLUSH_INTERVAL:
-            self.writer.flush()
-            self._flushed_at = now
-            self._flushed_samples = self.writer.samples
-
-    def viz_wait(self, now: float) -> float:
-        """How long the driver may sleep before samples are due in Rerun [s] (inf: none waiting)."""
-        return max(0.0, self._viz_last + VIZ_INTERVAL - now) if self._viz_t else math.inf
-
-    def flush_viz(self, now: float | None = None) -> None:
-        """Send the samples taken since the last batch to Rerun."""
-        self._viz_last = time.monotonic() if now is None else now
-        if not self._viz_t:
-            return
-        t = np.array(self._viz_t, dtype=float)
-        y = np.array(self._viz_y, dtype=float).reshape(t.size, 6)
-        self._viz_t, self._viz_y = [], []
-        self.viz.log_samples(t, y)
-        if self.latency_log is not None:
-            logged = time.monotonic()
-            for arrived, n in self._viz_arrivals:
-                self.latency_log.extend([logged - arrived] * n)
-        self._viz_arrivals = []
-
-    def collect_fits(self, wait: bool = False) -> None:
-        """Handle the fits that are done (all of them, in swing order, if wait)."""
-        while self._fits:
-            k, swing, n, future = self._fits[0]
-            if not future.done():
-                if not wait:
-                    return
-                self.status.message(f"waiting for the fit of swing {k} "
-                                    f"({swing.t_start:.1f} - {swing.t_end:.1f} s) ...")
-            self._fits.pop(0)
-            try:
-                result = future.result()
-            except StationError as e:
-                self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
-                                            status="failed", error=str(e)))
-                self.viz.log_text(f"swing {k}: fit failed: {e}", level="ERROR", t=swing.t_end)
-                continue
-            except Exception as e:  # noqa: BLE001 - one failed fit must not end the recording
-                msg = f"{type(e).__name__}: {e}"
-                self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
-                                            status="failed", error=msg))
-                continue
-            self.viz.log_fit(result, swing_index=k)
-            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
-                                        status="fitted", fit=fit_to_json(result, self.rig)))
-
-    def status_text(self, counts: Mapping[str, int], now: float) -> str:
-        """samples, rate [1/s], bad/lost, elapsed [s], swing state."""
-        self._rate_marks.append((now, self.samples))
-        while len(self._rate_marks) > 2 and self._rate_marks[1][0] < now - 2.0:
-            self._rate_marks.popleft()
-        t0, n0 = self._rate_marks[0]
-        rate = (self.samples - n0) / (now - t0) if now > t0 else 0.0
-        det = self.detector
-        state = det.state
-        if det.swing_start is not None and det.t_last is not None:
-            state += f" {det.t_last - det.swing_start:.1f} s"
-        if math.isfinite(det.amplitude):
-            state += f", amplitude {det.amplitude:.4f} rad/s"
-        if self._fits:
-            state += f", fitting swing {self._fits[0][0]}"
-        return (f"samples {self.samples}  rate {rate:.1f}/s  bad {counts.get('bad', 0)} "
-                f"lost {counts.get('lost', 0)}  elapsed {now - self._wall_start:.1f} s  swing: {state}")
-
-    def finish(self) -> None:
-        """End a running swing (STOPPED), then wait for every fit and handle it."""
-        for event in self.detector.finish():
-            self._on_event(event)
-        self.flush_viz()
-        self.collect_fits(wait=True)
-        self._pool.shutdown(wait=True)
-
-
-def _counts(stats, rejected: int) -> dict[str, int]:
-    return {"bad": stats.bad_checksum + stats.malformed + rejected, "lost": stats.lost,
-            "duplicates": stats.duplicates}
-
-
 def _detector_options(options: DetectorOptions | None, swing_seconds: float | None) -> DetectorOptions:
     opts = options or DetectorOptions()
     return opts if swing_seconds is None else replace(opts, swing_seconds=float(swing_seconds))
@@ -400,7 +114,7 @@ def _streams(status, results):
 
 
 def _open_viz(rerun_mode: str, rerun_target: str | None, fallback: Path):
-    from .viz import open_sink
+    from ..viz import open_sink
     return open_sink(rerun_mode, rerun_target, fallback_path=fallback)
 
 
@@ -437,7 +151,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     on_ready : called once the port is open and the recording created (a device may start then)
     Raises DeviceError if the port cannot be opened, RecordingError if the file cannot be created.
     """
-    from drivers.serial_port import Reader, make_decoder, open_port
+    from drivers.serial_port import PortError, Reader, make_decoder, open_port
 
     out_path = Path(out_path)
     opts = _detector_options(detector_options, swing_seconds)
@@ -451,7 +165,10 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     if out_path.exists():
         raise RecordingError(f"{out_path}: already exists; recordings are never overwritten")
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    port = open_port(port_or_url, baud)
+    try:
+        port = open_port(port_or_url, baud)
+    except PortError as e:
+        raise DeviceError(str(e)) from e
     status_stream, result_stream = _streams(status_stream, result_stream)
     status = StatusLine(status_stream)
     try:
@@ -529,7 +246,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
         if reason == STOP_DEVICE:
             err = reader.error
             summary.error = str(err) if err is not None else f"port {port_or_url} stopped delivering data"
-            if err is not None and not isinstance(err, DeviceError):
+            if err is not None and not isinstance(err, PortError):
                 summary.error = f"reading {port_or_url} failed: {type(err).__name__}: {err}"
     finally:
         reader.stop()

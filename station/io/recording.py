@@ -19,7 +19,6 @@ import struct
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import IO, Any
 
@@ -30,10 +29,12 @@ from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-from station import __version__
-from station.errors import RecordingError
-from station.rig import Rig, dump_rig, parse_rig
-from station.series import CHANNELS, ImuSeries
+from .. import __version__
+from ..errors import RecordingError
+from ..rig import Rig
+from .rigfile import dump_rig, parse_rig
+from .stamps import iso_stamp
+from ..series import CHANNELS, ImuSeries
 
 FORMAT_VERSION = "1"
 TOPIC = "/imu"
@@ -123,7 +124,7 @@ class RecordingWriter:
         recording = {
             "format_version": FORMAT_VERSION,
             "software_version": __version__,
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "created": iso_stamp(),
             **{k: "" for k in RECORDING_KEYS},
             "filter_delay_removed": "true",
             **meta,
@@ -135,6 +136,7 @@ class RecordingWriter:
         self._closed = False
         self._t_flushed: float | None = None
         self._wall_flushed = time.monotonic()
+        self._samples_flushed = 0
         self.flush()
 
     def __enter__(self) -> "RecordingWriter":
@@ -197,6 +199,13 @@ class RecordingWriter:
         os.fsync(self._file.fileno())
         self._wall_flushed = time.monotonic()
         self._t_flushed = None
+        self._samples_flushed = self._samples
+
+    def flush_if_due(self) -> None:
+        """`flush` if samples were written since the last one FLUSH_INTERVAL [s] of wall time ago or
+        more: a caller that writes nothing for a while still gets its last samples onto the disk."""
+        if self._samples > self._samples_flushed and time.monotonic() - self._wall_flushed >= FLUSH_INTERVAL:
+            self.flush()
 
     def set_counts(self, bad: int | None = None, lost: int | None = None,
                    duplicates: int | None = None) -> None:
@@ -438,7 +447,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> Path:
             w.add_message(channel_ids[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
         w.add_metadata("station.recovery", {
             "source": where,
-            "recovered": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "recovered": iso_stamp(),
             "software_version": __version__,
             "messages": str(len(raw.messages)),
             "bytes_kept": str(raw.whole),

@@ -20,11 +20,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import frames
-from .model.variants import G0, INITIAL_STATE, Grid, batch
-from .params import FREE, ParameterSet
-from .rig import Rig
-from .series import ImuSeries
+from .. import frames
+from ..constants import G0
+from ..errors import DataError
+from ..model import Variant
+from ..model.equations import DAMPING, INITIAL_STATE
+from ..model.propagate import Grid
+from ..params import FREE, ParameterSet
+from ..rig import Rig
+from ..series import ImuSeries
 
 
 def uniform(t: np.ndarray, y: np.ndarray, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -127,34 +131,21 @@ def orientation_from_gravity(rig: Rig, series: ImuSeries) -> dict[str, float]:
     return {"rho_x_M": float(rho[0]), "rho_y_M": float(rho[1]), "rho_z_M": float(rho[2])}
 
 
-def initial_state_lsq(model, params: ParameterSet, series: ImuSeries, rig: Rig,
+def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, rig: Rig,
                       grid: Grid | None = None) -> dict[str, float]:
     """Initial state and free rate biases by weighted linear least squares, damping set to zero."""
     names = list(INITIAL_STATE)
     vals = params.values()
-    for n in ("dX", "dY", "dN", "dM", "cX", "cY", "cN", "cM"):
+    for n in DAMPING:
         vals[n] = 0.0
     for n in names:
         vals[n] = 0.0
     bias_names = [f"bias_{c}" for c in ("p", "q", "r")
                   if f"bias_{c}" in params and params[f"bias_{c}"].status == FREE]
-    t = series.t
-    if hasattr(model, "sensitivities"):
-        # at rest and without damping the outputs are linear in the initial state and the biases:
-        # the tangent sensitivities are the least-squares columns
-        y0, S = model.sensitivities(vals, names + bias_names, t, rig, grid)
-        cols = [S[i].copy() for i in range(len(names) + len(bias_names))]
-    else:
-        base = {k: np.full(len(names) + 1, v) for k, v in vals.items()}
-        for i, n in enumerate(names):
-            base[n][i + 1] = 1.0
-        y = np.real(model.outputs(batch(base), t, rig, grid))
-        y0 = y[0]
-        cols = [(y[i + 1] - y0) for i in range(len(names))]
-        for bn in bias_names:
-            col = np.zeros_like(y0)
-            col[:, ("bias_p", "bias_q", "bias_r").index(bn)] = 1.0
-            cols.append(col)
+    # at rest and without damping the outputs are linear in the initial state and the biases:
+    # the sensitivities are the least-squares columns
+    y0, S = model.sensitivities(vals, names + bias_names, series.t, rig, grid)
+    cols = [S[i].copy() for i in range(len(names) + len(bias_names))]
     w = 1.0 / np.asarray(rig.resolution)
     mask = np.isfinite(series.y)
     meas = np.where(mask, series.y, 0.0)
@@ -177,7 +168,6 @@ def initial_state_lsq(model, params: ParameterSet, series: ImuSeries, rig: Rig,
 
 def check_swing(rig: Rig, series: ImuSeries) -> None:
     """Raise DataError when the rates never rise above the noise: there is no swing to fit."""
-    from .errors import DataError
     rates = series.y[:, :3]
     ok = np.isfinite(rates).any(axis=0)
     if not ok.any():
@@ -189,7 +179,7 @@ def check_swing(rig: Rig, series: ImuSeries) -> None:
                         f"within 50 resolutions ({res.max():.3g} rad/s) of rest; give the aircraft a push")
 
 
-def start_parameters(model, rig: Rig, series: ImuSeries, grid: Grid | None = None,
+def start_parameters(model: Variant, rig: Rig, series: ImuSeries, grid: Grid | None = None,
                      params: ParameterSet | None = None) -> ParameterSet:
     """The full start parameter set of `model` for this swing, from the rig file and the data."""
     check_swing(rig, series)

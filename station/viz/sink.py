@@ -1,4 +1,5 @@
-"""Live view of the station in Rerun: signals, swing state, fits; the only module that imports rerun.
+"""The Rerun sink: signals, swing state and fits to a viewer or an .rrd (with station.viz.layout, the
+only modules that import rerun).
 
 Entities (all SI; time on the timeline "time" [s], a duration; fit convergence on "iteration", a sequence):
 
@@ -24,29 +25,31 @@ import os
 import shutil
 import socket
 import sys
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import numpy as np
 
-from .errors import StationError
-from .series import CHANNELS, CHANNEL_UNITS
+from ..constants import INERTIA
+from ..errors import StationError
+from ..io.stamps import file_stamp
+from ..report import fit_markdown
+from ..series import CHANNELS
+from .layout import SIGNAL_ENTITIES, build_blueprint
 
 if TYPE_CHECKING:
     import rerun as rr
 
-    from .fitresult import FitResult
+    from ..estimation import FitResult
+    from ..rig import Rig
 
 MODES = ("spawn", "connect", "save", "off")
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_PORT = 9876
 CONNECT_TIMEOUT_S = 0.5
-#: Parameters whose path through the iterations is logged under fit/<k>/convergence/params/.
-CONVERGENCE_PARAMS: tuple[str, ...] = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")
-_GROUP = {"p": "rates", "q": "rates", "r": "rates", "ax": "forces", "ay": "forces", "az": "forces"}
-SIGNAL_ENTITIES: dict[str, str] = {ch: f"signals/{_GROUP[ch]}/{ch}" for ch in CHANNELS}
+CONVERGENCE_PARAMS: tuple[str, ...] = INERTIA
+"""Parameters whose path through the iterations is logged under fit/<k>/convergence/params/."""
 
 
 class VizError(StationError, ValueError):
@@ -103,8 +106,8 @@ def listening(host: str, port: int, timeout: float = CONNECT_TIMEOUT_S) -> bool:
 
 
 def default_recording_path(directory: str | Path = "recordings") -> Path:
-    """recordings/<YYYYmmdd-HHMMSS>.rrd, with a -1, -2 … suffix if that name is taken."""
-    stem = time.strftime("%Y%m%d-%H%M%S")
+    """recordings/<UTC time stamp>.rrd, with a -1, -2 … suffix if that name is taken."""
+    stem = file_stamp()
     path = Path(directory) / f"{stem}.rrd"
     n = 0
     while path.exists():
@@ -250,8 +253,10 @@ class Viz:
 
     # fits -------------------------------------------------------------------
 
-    def log_fit(self, result: FitResult, swing_index: int = 0) -> None:
+    def log_fit(self, result: FitResult, rig: Rig, swing_index: int = 0) -> None:
         """Swing k's fit: model over measurement, residuals, convergence, estimates with sigma.
+
+        rig : the rig of the swing (for the derived IMU angles of the estimates table)
 
         Also makes the blueprint's fit tab show this swing.
         """
@@ -279,7 +284,8 @@ class Viz:
         t_end = float(result.t[-1]) if len(result.t) else self._t_last
         self._at(time=t_end, iteration=max(len(result.history) - 1, 0))
         self._rec.log(f"{base}/estimates",
-                      rr.TextDocument(estimates_markdown(result, k), media_type=rr.MediaType.MARKDOWN))
+                      rr.TextDocument(fit_markdown(result, rig, f"Swing {k}: {result.model}"),
+                                      media_type=rr.MediaType.MARKDOWN))
         for name in result.params.free_names():
             value = result.params[name].value
             if np.isfinite(value):
@@ -326,114 +332,3 @@ class Viz:
         else:
             column = rr.TimeColumn(timeline, sequence=np.asarray(index, dtype=np.int64)[keep])
         self._rec.send_columns(entity, indexes=[column], columns=rr.Scalars.columns(scalars=values[keep]))
-
-
-def estimates_markdown(result: FitResult, swing_index: int = 0) -> str:
-    """The fit's estimates as a markdown table: value, Cramer-Rao sigma, corrected sigma, unit, status."""
-    lines = [
-        f"### Swing {swing_index}: {result.model}",
-        "",
-        f"{'converged' if result.converged else 'NOT converged'} after {result.iterations} iterations"
-        f" ({result.reason})",
-        "",
-        "| parameter | value | sigma (CR) | sigma (corrected) | unit | status |",
-        "|---|---:|---:|---:|---|---|",
-    ]
-    for p in result.params:
-        s = result.sigma.get(p.name)
-        sc = result.sigma_corrected.get(p.name)
-        status = p.status + (f": {p.reason}" if p.reason else "")
-        lines.append(f"| {p.name} | {p.value:.6g} | {_fmt(s)} | {_fmt(sc)} | {p.unit} | {status} |")
-    if result.residual_rms:
-        lines += ["", "| channel | residual RMS | noise std | unit |", "|---|---:|---:|---|"]
-        for ch, rms in result.residual_rms.items():
-            lines.append(f"| {ch} | {rms:.4g} | {_fmt(result.noise_std.get(ch))} | {CHANNEL_UNITS.get(ch, '')} |")
-    for title, items in (("Dropped", result.dropped), ("Warnings", result.warnings)):
-        if items:
-            lines += ["", f"**{title}**", ""] + [f"- {w}" for w in items]
-    return "\n".join(lines) + "\n"
-
-
-def _fmt(x: float | None) -> str:
-    return "" if x is None else f"{x:.3g}"
-
-
-# --------------------------------------------------------------------------- blueprint
-
-
-def build_blueprint(swing_index: int = 0, show_fit: bool = False):
-    """The viewer layout: a live tab (rates, specific forces, swing state, log) and a tab for one fit.
-
-    show_fit : open on the fit tab (after a fit) instead of the live tab
-
-    Convergence views plot on the "iteration" timeline: pick it in the time panel to see them.
-    """
-    import rerun as rr
-    import rerun.blueprint as rrb
-
-    base = f"fit/{swing_index}"
-    styles = {}
-    for ch in CHANNELS:
-        styles[f"{base}/measured/{ch}"] = rr.SeriesPoints(names=f"{ch} measured", marker_sizes=1.5)
-        styles[f"{base}/model/{ch}"] = rr.SeriesLines(names=f"{ch} model")
-    live = rrb.Vertical(
-        rrb.TimeSeriesView(origin="signals/rates", name="rates [rad/s]"),
-        rrb.TimeSeriesView(origin="signals/forces", name="specific forces [m/s^2]"),
-        rrb.Horizontal(
-            rrb.TimeSeriesView(origin="swing/amplitude", name="swing amplitude [rad]"),
-            rrb.TextLogView(origin="/", contents=["+ swing/state", "+ log"], name="swing state and log"),
-        ),
-        name="live",
-    )
-    fit = rrb.Grid(
-        rrb.TimeSeriesView(origin=base, contents=["+ $origin/measured/**", "+ $origin/model/**"],
-                           name=f"swing {swing_index}: model vs measured", overrides=styles),
-        rrb.TimeSeriesView(origin=f"{base}/residuals", name=f"swing {swing_index}: residuals"),
-        rrb.TimeSeriesView(origin=f"{base}/convergence",
-                           contents=["+ $origin/cost", "+ $origin/step"], name="convergence (iteration)"),
-        rrb.TimeSeriesView(origin=f"{base}/convergence/params", name="parameters (iteration)"),
-        rrb.TextDocumentView(origin=f"{base}/estimates", contents="+ $origin", name="estimates"),
-        name=f"fit {swing_index}",
-    )
-    return rrb.Blueprint(rrb.Tabs(live, fit, active_tab=1 if show_fit else 0),
-                         collapse_panels=False)
-
-
-# --------------------------------------------------------------------------- reading back
-
-
-def read_rrd(path: str | Path) -> dict[str, int]:
-    """Rows logged per entity path (without the leading "/") in the recording store of an .rrd."""
-    from rerun.chunk import RrdReader
-
-    rows: dict[str, int] = {}
-    for chunk in RrdReader(str(path)).stream():
-        entity = chunk.entity_path.lstrip("/")
-        rows[entity] = rows.get(entity, 0) + chunk.num_rows
-    return rows
-
-
-def read_scalars(path: str | Path, entity: str, timeline: str = "time") -> tuple[np.ndarray, np.ndarray]:
-    """Index and value of every scalar logged to one entity, sorted by index.
-
-    Returns (index, value): index in [s] for "time", iteration number for "iteration".
-    """
-    import pyarrow as pa
-    from rerun.chunk import RrdReader
-
-    want = "/" + entity.lstrip("/")
-    index, value = [], []
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.entity_path != want:
-            continue
-        batch = chunk.to_record_batch()
-        if timeline not in batch.schema.names or "Scalars:scalars" not in batch.schema.names:
-            continue
-        idx = batch.column(timeline).cast(pa.int64()).to_numpy().astype(float)
-        index.append(idx / 1e9 if pa.types.is_duration(batch.schema.field(timeline).type) else idx)
-        value.append(batch.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False))
-    if not index:
-        return np.empty(0), np.empty(0)
-    i, v = np.concatenate(index), np.concatenate(value)
-    order = np.argsort(i, kind="stable")
-    return i[order], v[order]

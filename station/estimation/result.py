@@ -5,8 +5,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .params import ParameterSet
-from .series import CHANNELS
+from ..params import ParameterSet
+from ..series import CHANNELS
+from .identifiability import Identifiability
 
 
 @dataclass(frozen=True)
@@ -42,8 +43,9 @@ class FitResult:
     t : (N,) sample times [s]; y_meas, y_model, residuals : (N, 6) in F_M [rad/s, m/s^2], NaN where absent
     noise_std : estimated measurement-noise standard deviation per channel
     residual_rms : RMS of the residuals per channel
-    dropped : descriptions of the parameter combinations removed by the SVD truncation
-    warnings : plain-language warnings (unidentifiable parameters, correlated pairs, ...)
+    identifiability : what the data do not determine (typed: unaffected parameters, correlated
+        pairs, dropped combinations, weak linearisation)
+    warnings : the plain-language lines shown to a user, rendered from the typed findings
     """
 
     model: str
@@ -62,7 +64,7 @@ class FitResult:
     residuals: np.ndarray
     noise_std: dict[str, float]
     residual_rms: dict[str, float]
-    dropped: list[str] = field(default_factory=list)
+    identifiability: Identifiability = field(default_factory=Identifiability)
     warnings: list[str] = field(default_factory=list)
 
     @property

@@ -9,12 +9,7 @@ too, so that a replay can reproduce the session)::
       "fit": {...}}]                 # fit_to_json(result, rig); null unless status is "fitted"
 
 `fit_to_json` is also the shape of `station fit --json`. Values are SI, except the IMU orientation
-psi_M, theta_M, phi_M, which are derived from the estimated small rotation (eq. in station.frames)::
-
-    C_MB = small_rotation(rho) @ dcm_from_euler(radians(rig.imu_orientation_deg))
-    (psi_M, theta_M, phi_M) = euler_from_dcm(C_MB)                                     [deg]
-
-with their sigma propagated from the rho covariance through the numerical Jacobian of that map.
+psi_M, theta_M, phi_M [deg], derived from the estimated small rotation (station.estimation.derived).
 Non-finite numbers are written as null (JSON has no NaN). The file is rewritten atomically (a
 temporary file beside it, fsync, rename), so a reader never sees half a file.
 """
@@ -28,19 +23,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from . import frames
-from .errors import RecordingError
-from .fitresult import FitResult
-from .params import FREE
-from .rig import Rig
+from .. import __version__
+from ..errors import RecordingError
+from ..estimation import FitResult
+from ..estimation.derived import derived_angles, finite_or_none as _num
+from ..params import FREE
+from ..rig import Rig
 
 FITS_SUFFIX = ".fits.json"
-RHO_NAMES = ("rho_x_M", "rho_y_M", "rho_z_M")
-ANGLE_NAMES = ("psi_M", "theta_M", "phi_M")
-DERIVED = "derived"
-_JACOBIAN_STEP = 1e-6  # [rad] central-difference step in rho
 
 
 def fits_path(recording: str | Path) -> Path:
@@ -49,69 +39,13 @@ def fits_path(recording: str | Path) -> Path:
     return p.with_name(p.name + FITS_SUFFIX)
 
 
-def _num(x: Any) -> float | None:
-    """A float for JSON, None for a missing or non-finite value."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def imu_angles(rho: Sequence[float], rig: Rig) -> np.ndarray:
-    """(psi_M, theta_M, phi_M) [deg] of F_M in F_B for the small rotation rho [rad] about F_M's axes."""
-    c_nom = frames.dcm_from_euler(*np.radians(rig.imu_orientation_deg))
-    c_mb = frames.small_rotation(np.asarray(rho, dtype=float)) @ c_nom
-    return np.degrees(np.array(frames.euler_from_dcm(c_mb)))
-
-
-def _angle_jacobian(rho: np.ndarray, rig: Rig) -> np.ndarray:
-    """d(psi, theta, phi)/d(rho) [deg/rad], central differences."""
-    jac = np.empty((3, 3))
-    for k in range(3):
-        d = np.zeros(3)
-        d[k] = _JACOBIAN_STEP
-        diff = imu_angles(rho + d, rig) - imu_angles(rho - d, rig)
-        diff = (diff + 180.0) % 360.0 - 180.0   # across the +-180 deg cut
-        jac[:, k] = diff / (2 * _JACOBIAN_STEP)
-    return jac
-
-
-def derived_angles(result: FitResult, rig: Rig) -> dict[str, dict[str, Any]]:
-    """psi_M, theta_M, phi_M [deg] with sigma, from the fit's rho_x_M, rho_y_M, rho_z_M [rad].
-
-    sigma propagates the Cramer-Rao covariance of the free rho components (fixed or excluded ones
-    count as exact); sigma_corrected propagates the same correlations scaled by the corrected sigmas
-    (the estimator reports corrected standard deviations, not a corrected covariance).
-    """
-    ps = result.params
-    if not all(n in ps for n in RHO_NAMES):
-        return {}
-    rho = np.array([ps[n].value for n in RHO_NAMES])
-    angles = imu_angles(rho, rig)
-    jac = _angle_jacobian(rho, rig)
-    names = result.covariance.names
-    cov = np.zeros((3, 3))
-    cov_c = np.zeros((3, 3))
-    for a, na in enumerate(RHO_NAMES):
-        for b, nb in enumerate(RHO_NAMES):
-            if na in names and nb in names:
-                cov[a, b] = result.covariance[na, nb]
-                cov_c[a, b] = result.correlation[na, nb] * result.sigma_corrected.get(na, math.nan) \
-                    * result.sigma_corrected.get(nb, math.nan)
-    sig = np.sqrt(np.maximum(np.diag(jac @ cov @ jac.T), 0.0))
-    with np.errstate(invalid="ignore"):
-        sig_c = np.sqrt(np.maximum(np.diag(jac @ cov_c @ jac.T), 0.0))
-    return {name: {"value": _num(angles[i]), "sigma": _num(sig[i]), "sigma_corrected": _num(sig_c[i]),
-                   "unit": "deg", "status": DERIVED}
-            for i, name in enumerate(ANGLE_NAMES)}
-
-
 def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
     """A fit as JSON-ready data (the shape of `station fit --json`).
 
     {"converged", "iterations", "model", "reason", "warnings",
      "parameters": {NAME: {"value", "sigma", "sigma_corrected", "unit", "status"}},
-     "residual_rms": {CHANNEL: value}}
+     "residual_rms": {CHANNEL: value},
+     "identifiability": {"unaffected", "correlated", "correlation_threshold", "dropped", "weak"}}
 
     Every parameter of result.params is listed (SI; fixed and excluded ones with sigma null), then
     the derived psi_M, theta_M, phi_M [deg] with status "derived".
@@ -127,7 +61,6 @@ def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
             "status": p.status,
         }
     params.update(derived_angles(result, rig))
-    from . import __version__
     return {
         "software_version": __version__,
         "converged": bool(result.converged),
@@ -137,6 +70,7 @@ def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
         "warnings": list(result.warnings),
         "parameters": params,
         "residual_rms": {ch: _num(v) for ch, v in result.residual_rms.items()},
+        "identifiability": result.identifiability.to_json(),
     }
 
 

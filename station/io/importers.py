@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from station.errors import DataError
-from station.rig import Rig
-from station.series import CHANNELS, ImuSeries
+from ..constants import G0, MIN_IMPORT_SECONDS, MIN_SAMPLES
+from ..errors import DataError
+from ..rig import Rig
+from ..series import CHANNELS, ImuSeries
 
-G0 = 9.80665  # standard gravity [m/s^2], for forces logged in g
 TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
 RATE_UNITS: dict[str, float] = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
 FORCE_UNITS: dict[str, float] = {"m/s^2": 1.0, "m/s2": 1.0, "g": G0}
@@ -39,8 +39,6 @@ UNITS: dict[str, dict[str, float]] = {
     **{c: RATE_UNITS for c in ("p", "q", "r")},
     **{c: FORCE_UNITS for c in ("ax", "ay", "az")},
 }
-MIN_SAMPLES = 20
-MIN_DURATION = 2.0  # [s]
 MAX_RATE = 20.0  # [rad/s] beyond this a swinging aircraft's rates are not plausible
 MAX_FORCE = 100.0  # [m/s^2] likewise for specific forces
 
@@ -244,8 +242,8 @@ def _series(fields: list[tuple[str, ...]], lines: np.ndarray, labels: dict[str, 
     if t_acq.size < MIN_SAMPLES:
         raise DataError(f"{where}: too short: {t_acq.size} samples, need at least {MIN_SAMPLES}")
     span = t_acq[-1] - t_acq[0]
-    if span < MIN_DURATION:
-        raise DataError(f"{where}: too short: {span:.3g} s of data, need at least {MIN_DURATION:g} s")
+    if span < MIN_IMPORT_SECONDS:
+        raise DataError(f"{where}: too short: {span:.3g} s of data, need at least {MIN_IMPORT_SECONDS:g} s")
 
     y = np.full((t_acq.size, len(CHANNELS)), np.nan)
     for j, name in enumerate(names[1:], start=1):

@@ -1,0 +1,50 @@
+"""The `station` command group and its entry point: every StationError becomes one line, never a traceback.
+
+Exit codes: 0 success; 1 a fit that ran but did not converge; 2 bad input or a failed fit (one line
+on stderr); 3 the device vanished or fell silent (record); 130 interrupted.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .. import __version__
+from ..errors import StationError
+
+RECORDINGS = Path("recordings")
+"""Where recordings go, relative to the working directory."""
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="station")
+def cli() -> None:
+    """Aircraft c.g. and inertia from one swing in a bifilar pendulum rig."""
+
+
+def main(argv=None) -> int:
+    """Console entry point: run the CLI, turn StationError into one line and exit code 2."""
+    try:
+        rv = cli.main(args=argv, prog_name="station", standalone_mode=False)
+        if isinstance(rv, int):  # click returns an Exit's code when not standalone
+            return rv
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        return 130
+    except StationError as exc:
+        click.echo(f"error: {exc}", err=True)
+        return 2
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

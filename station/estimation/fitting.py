@@ -1,0 +1,108 @@
+"""Fitting swings: `fit` (one swing) and `fit_joint` (several swings sharing the inertia parameters).
+
+Both build the swings' likelihood terms (station.estimation.problem), solve them together
+(station.estimation.solver) and return one FitResult per swing, in the variant's own names; the
+inputs are never modified.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from ..constants import INERTIA
+from ..model import get_variant
+from ..params import Parameter, ParameterSet
+from ..rig import Rig
+from ..series import CHANNELS, ImuSeries
+from .identifiability import Identifiability, correlated_pairs, linearity_finding, render
+from .problem import Problem, check_series
+from .result import FitResult, Iteration, LabelledMatrix
+from .solver import FitOptions, Solution, SwingTerm, solve
+from .start import start_parameters
+
+
+def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndarray,
+            opts: FitOptions) -> FitResult:
+    """One swing's FitResult, in its local names, from the (joint) solution."""
+    prob = sw.prob
+    gps, free = sol.params, sol.free
+    to_local = {g: n for n, g in sw.to_global.items()}
+    idx = [i for i, g in enumerate(free) if g in to_local]
+    names = tuple(to_local[free[i]] for i in idx)
+    sub = sol.covariance[np.ix_(idx, idx)]
+    sub_c = sol.covariance_corrected[np.ix_(idx, idx)]
+    ps = sw.local.with_values({n: gps[g].value for n, g in sw.to_global.items()})
+    for n, g in sw.to_global.items():
+        if gps[g].status != ps[n].status:
+            ps = ps.with_status(n, gps[g].status, gps[g].reason)
+    sigma = dict(zip(names, np.sqrt(np.maximum(np.diag(sub), 0.0))))
+    sigma_c = dict(zip(names, np.sqrt(np.maximum(np.diag(sub_c), 0.0))))
+    dsd = np.sqrt(np.maximum(np.diag(sub), 1e-300))
+    corr = sub / np.outer(dsd, dsd)
+    ident = Identifiability(
+        unaffected=sol.unaffected,
+        correlated=correlated_pairs(names, corr, opts.correlation_warning),
+        dropped=sol.dropped,
+        weak=linearity_finding(ps.values(), sigma),
+        threshold=opts.correlation_warning)
+    R = prob.noise_var(v)
+    resid = np.where(prob.mask, v, np.nan)
+    rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")
+           for j, c in enumerate(CHANNELS)}
+    noise = {c: float(np.sqrt(R[j])) if np.isfinite(R[j]) else float("nan") for j, c in enumerate(CHANNELS)}
+    hist = [Iteration(h.cost, h.step, {to_local[g]: x for g, x in h.values.items() if g in to_local})
+            for h in sol.history]
+    return FitResult(
+        model=model, converged=sol.converged, reason=sol.reason, iterations=len(sol.history) - 1, params=ps,
+        sigma=sigma, sigma_corrected=sigma_c, covariance=LabelledMatrix(names, sub),
+        correlation=LabelledMatrix(names, corr), history=hist, t=prob.t.copy(),
+        y_meas=prob.y.copy(), y_model=np.where(prob.mask, y0, np.nan), residuals=resid,
+        noise_std=noise, residual_rms=rms, identifiability=ident,
+        warnings=render(ident, sol.converged, sol.reason))
+
+
+def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,
+        options: FitOptions | None = None, progress: Callable[[Iteration], None] | None = None) -> FitResult:
+    """Estimate the model's free parameters from one swing; returns a FitResult (inputs unchanged).
+
+    series : the swing's samples (t [s], y in F_M [rad/s, m/s^2], NaN for absent channels)
+    rig : the rig's values
+    model : a registered model variant name (station.model.VARIANTS)
+    params : start values and statuses; default: station.estimation.start.start_parameters
+    progress : optional callable(Iteration) called after each iteration
+    """
+    return fit_joint([(series, rig)], model, shared=(), params=None if params is None else [params],
+                     options=options, progress=progress)[0]
+
+
+def fit_joint(swings: Sequence[tuple[ImuSeries, Rig]], model: str = "linear", shared: Sequence[str] = INERTIA,
+              params: list[ParameterSet] | None = None, options: FitOptions | None = None,
+              progress: Callable[[Iteration], None] | None = None) -> list[FitResult]:
+    """Fit several swings jointly: `shared` parameters are common, every other one is per swing.
+
+    swings : sequence of (ImuSeries, Rig), e.g. several swings of one load condition and attitude
+    shared : parameter names estimated once for all swings (default: the inertia characteristics);
+             each swing keeps its own initial state, IMU orientation, biases, damping, ...
+    Returns one FitResult per swing in the variant's own names; shared parameters carry the joint
+    estimate and sigma in every one of them. With one swing this is `fit`.
+    """
+    opts = options or FitOptions()
+    mdl = get_variant(model)
+    shared = tuple(shared)
+    items: list[SwingTerm] = []
+    gparams: dict[str, Parameter] = {}
+    for k, (series, rig) in enumerate(swings):
+        check_series(series)
+        prob = Problem(mdl, series, rig)
+        local = params[k] if params is not None else start_parameters(mdl, rig, series, prob.grid)
+        to_global = {}
+        for p in local:
+            g = p.name if (len(swings) == 1 or p.name in shared) else f"{p.name}#{k}"
+            to_global[p.name] = g
+            if g not in gparams:
+                gparams[g] = replace(p, name=g)
+        items.append(SwingTerm(prob, local, to_global))
+    sol = solve(items, ParameterSet(gparams.values()), opts, progress)
+    return [_result(sw, model, sol, y, v, opts) for sw, y, v in zip(items, sol.outputs, sol.residuals)]

@@ -1,0 +1,105 @@
+"""One swing's data and likelihood for the output-error estimator, eqs. (7)-(8).
+
+For measurements y_m(t_i) = y(t_i; p) + v_i with v white, Gaussian and of unknown diagonal
+covariance R, the negative log-likelihood minimised over p and R is, up to a constant,
+
+    J(p) = 1/2 sum_j N_j ln R_j(p),     R_j(p) = (1/N_j) sum_i (y_m,ij - y_ij(p))^2
+
+(channel j with N_j present samples). Absent samples (NaN) are masked out of everything.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from ..constants import MIN_FIT_SECONDS, MIN_SAMPLES
+from ..errors import DataError, FitError
+from ..model import Variant
+from ..model.contract import batch
+from ..model.propagate import Grid
+from ..params import ParameterSet
+from ..rig import Rig
+from ..series import ImuSeries
+
+
+def check_series(series: ImuSeries) -> None:
+    """Reject data the estimator cannot use, with one clear line."""
+    if len(series) < MIN_SAMPLES:
+        raise DataError(f"too short a record: {len(series)} samples (at least {MIN_SAMPLES} needed)")
+    span = float(series.t[-1] - series.t[0])
+    if span < MIN_FIT_SECONDS:
+        raise DataError(f"too short a record: {span:.2f} s (at least {MIN_FIT_SECONDS:g} s, several swing "
+                        f"periods, needed)")
+    if not series.present:
+        raise DataError("no channel holds any finite sample")
+    if not np.all(np.diff(series.t) > 0):
+        i = int(np.argmin(np.diff(series.t)))
+        raise DataError(f"time goes backwards at sample {i + 1}: {series.t[i]:.6f} s then {series.t[i + 1]:.6f} s")
+
+
+class Problem:
+    """One swing's data, mask, grid and model, evaluated for parameter vectors.
+
+    model : the variant;  series : the swing;  rig : the rig it hung in
+    mask (N, 6) : present samples;  n_ch (6,) : present samples per channel
+    """
+
+    def __init__(self, model: Variant, series: ImuSeries, rig: Rig):
+        self.model = model
+        self.rig = rig
+        self.t = series.t
+        self.y = series.y
+        self.mask = np.isfinite(series.y)
+        self.ym = np.where(self.mask, series.y, 0.0)
+        self.n_ch = self.mask.sum(axis=0)
+        self.grid = Grid.for_times(series.t)
+
+    def evaluate(self, values: Mapping[str, float] | ParameterSet, free: Sequence[str], sens: bool = True):
+        """Model outputs y (N,6) and, if sens, the exact sensitivities S (n, N, 6) to the free parameters.
+
+        values : every parameter's value by name (a dict, or a ParameterSet)
+        The variant's own `sensitivities` (station.model.contract) give S; without them only its
+        outputs are evaluated. FitError if the response is not finite (a diverged fit).
+        """
+        vals = values.values() if isinstance(values, ParameterSet) else values
+        try:
+            with np.errstate(all="ignore"):
+                if sens:
+                    y0, S = self.model.sensitivities(vals, list(free), self.t, self.rig, self.grid)
+                else:
+                    y0 = np.real(self.model.outputs(batch(vals), self.t, self.rig, self.grid)[0])
+                    S = None
+        except np.linalg.LinAlgError:
+            raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)") from None
+        if not (np.all(np.isfinite(y0)) and (S is None or np.all(np.isfinite(S)))):
+            raise FitError("the model's response became non-finite: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)")
+        return y0, S
+
+    def residuals(self, y0: np.ndarray) -> np.ndarray:
+        """y_m - y (N, 6), zero where absent."""
+        return np.where(self.mask, self.ym - y0, 0.0)
+
+    def noise_var(self, v: np.ndarray) -> np.ndarray:
+        """ML estimate R_j of each channel's noise variance (NaN for absent channels)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.n_ch > 0, (v ** 2).sum(axis=0) / np.maximum(self.n_ch, 1), np.nan)
+
+    def cost(self, v: np.ndarray) -> float:
+        """J of the module docstring for residuals v [nats]."""
+        R = self.noise_var(v)
+        ok = self.n_ch > 0
+        return float(0.5 * np.sum(self.n_ch[ok] * np.log(np.maximum(R[ok], 1e-300))))
+
+
+def information(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray):
+    """Information matrix Mi (n, n) and gradient g (n,) of J for sensitivities S (n,N,6), residuals
+    v (N,6), noise variances R (6,):  Mi = sum_j S_j^T S_j / R_j,  g = sum_j S_j^T v_j / R_j."""
+    ok = np.isfinite(R)
+    w = np.where(ok, 1.0 / np.sqrt(np.where(ok, R, 1.0)), 0.0)
+    Sw = (S * (mask * w)[None]).reshape(S.shape[0], -1)
+    Mi = Sw @ Sw.T
+    g = Sw @ (v * w).ravel()
+    return Mi, g

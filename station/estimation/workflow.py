@@ -1,0 +1,102 @@
+"""Fitting what a user asks for: a swing of a record, a time window, status overrides (pure: arrays in).
+
+`fit_swing` is the one function behind `station fit`, the real-data tests and the docs: it selects
+the part of the record to fit (`select`), applies --free/--fix status overrides to the variant's
+default parameters, finds start values and fits.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+from ..errors import StationError
+from ..model import get_variant
+from ..params import FIXED, FREE, ParameterSet
+from ..rig import Rig
+from ..series import ImuSeries
+from ..swings import detect_swings
+from .problem import check_series
+from .result import FitResult, Iteration
+from .solver import FitOptions
+from .fitting import fit
+from .start import start_parameters
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The part of a record that is fitted.
+
+    series : the samples selected (the record's own time axis) [s]
+    swing : index of the detected swing selected (None: a window or the whole record)
+    swings_found : how many swings the detector found (None if it was not run)
+    note : a plain-language remark for the user (e.g. the record holds several swings), or None
+    """
+
+    series: ImuSeries
+    swing: int | None = None
+    swings_found: int | None = None
+    note: str | None = None
+
+
+def select(series: ImuSeries, t_from: float | None = None, t_to: float | None = None,
+           swing: int | None = None, marks: Iterable[float] = (), where: str = "the record") -> Selection:
+    """The samples to fit: the K-th detected swing (`swing`), a window [t_from, t_to] [s], or both
+    (the window within the swing); with neither, the whole record, and a note if it holds swings.
+
+    marks : sample times [s] at which Enter ended swings live (from the recording's fits)
+    where : the record's name, for messages
+    """
+    found = None
+    note = None
+    if swing is not None or (t_from is None and t_to is None):
+        swings = detect_swings(series, marks=marks)
+        found = len(swings)
+        if swing is not None:
+            if swing >= len(swings):
+                raise StationError(f"{where}: no swing {swing} (found {len(swings)} swing(s))")
+            sw = swings[swing]
+            t_from = sw.t_start if t_from is None else max(t_from, sw.t_start)
+            t_to = sw.t_end if t_to is None else min(t_to, sw.t_end)
+        elif swings and not (len(swings) == 1 and swings[0].t_start <= series.t[0]):
+            note = (f"{where} holds {len(swings)} swing(s) after quiet or pushed spells; "
+                    f"fitting the whole record (--swing K fits one)")
+    return Selection(series.window(t_from, t_to), swing, found, note)
+
+
+def with_overrides(ps: ParameterSet, free: Sequence[str] = (), fix: Sequence[str] = (),
+                   fix_reason: str = "fixed on the command line") -> ParameterSet:
+    """ps with the named parameters freed, then the named ones fixed (StationError for unknown names)."""
+    for name in free:
+        if name not in ps:
+            raise StationError(f"--free {name}: no such parameter (expected one of: {', '.join(ps.names())})")
+        ps = ps.with_status(name, FREE)
+    for name in fix:
+        if name not in ps:
+            raise StationError(f"--fix {name}: no such parameter (expected one of: {', '.join(ps.names())})")
+        ps = ps.with_status(name, FIXED, fix_reason)
+    return ps
+
+
+def fit_swing(series: ImuSeries, rig: Rig, *, model: str = "linear", free: Sequence[str] = (),
+              fix: Sequence[str] = (), fix_reason: str = "fixed on the command line",
+              t_from: float | None = None, t_to: float | None = None, swing: int | None = None,
+              marks: Iterable[float] = (), where: str = "the record", options: FitOptions | None = None,
+              progress: Callable[[Iteration], None] | None = None,
+              on_selected: Callable[[Selection], None] | None = None) -> tuple[Selection, FitResult]:
+    """Select (see `select`), apply status overrides, start and fit one swing.
+
+    model : a registered variant;  free, fix : parameter names to free / to fix at their start value
+    on_selected : called with the selection before the fit starts (the CLI says what it fits)
+    Returns the selection and the FitResult.
+    """
+    sel = select(series, t_from, t_to, swing, marks, where)
+    if on_selected is not None:
+        on_selected(sel)
+    data = sel.series
+    check_series(data)
+    ps = None
+    if free or fix:
+        mdl = get_variant(model)
+        ps = start_parameters(mdl, rig, data, params=with_overrides(mdl.default_parameters(rig), free, fix,
+                                                                     fix_reason))
+    return sel, fit(data, rig, model=model, params=ps, options=options, progress=progress)

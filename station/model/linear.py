@@ -1,0 +1,210 @@
+"""`linear`: the paper's model, eqs. (3)-(6), as a model variant (station.model.contract).
+
+The linearised four-degree-of-freedom equations of motion, eq. (3), derived in station.model.derive
+(M q'' + K q = w, q = [sigma tau psi theta]); the aerodynamic damping of eq. (4), quadratic, with
+optional linear (viscous) terms; the state space of eq. (5); and the output equation, eq. (6)
+(station.model.equations holds (4) and (6), each once, with their derivatives). The lateral sway
+uses its own effective length R_l (the paper's R_l) in place of R_o. Exact sensitivities come from
+the tangent-linear model of the discrete recursion (station.model.tangent).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import frames
+from ..constants import G0
+from ..params import EXCLUDED, FIXED, FREE, Parameter, ParameterSet
+from ..rig import Rig
+from . import generated
+from .contract import Trajectory, Variant, batch
+from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STATES, STRUCTURE, damping_forces, observe
+from .propagate import Grid, propagate, unique_rows
+from .tangent import tangent_sensitivities
+
+
+def _p(name, value, unit, description, status=FREE, reason="", bounds=(-np.inf, np.inf)):
+    return Parameter(name, float(value), unit, status, reason, bounds, description)
+
+
+class LinearModel(Variant):
+    """The paper's linear model, eqs. (3)-(6), with quadratic damping, eq. (4)."""
+
+    name = "linear"
+    description = "the paper's linearised model, eqs. (3)-(6), quadratic damping (4)"
+    states = STATES + tuple(f"{s}_dot" for s in STATES)
+
+    def default_parameters(self, rig: Rig) -> ParameterSet:
+        """Parameters with the paper's default statuses; start values from the rig.
+
+        Defaults follow the paper's identifiability study: y_M is fixed (measured; it is strongly
+        correlated with e) and the accelerometer biases are excluded (correlated with gravity's share
+        of the specific forces, they would spoil theta_M and phi_M).
+        """
+        R_o = rig.pendulum_length
+        m = rig.mass
+        x, y, z = rig.imu_position
+        k_default = 0.25 * R_o ** 2
+        ps = [
+            _p("r", 0.2 * R_o, "m", "c.g. distance below the lower knife-edge line"),
+            _p("e", 0.0, "m", "c.g. distance from the rig's plane of symmetry (along Y_B)"),
+            _p("Iy_B", m * k_default, "kg m^2", "pitch moment of inertia about the c.g., F_B",
+               bounds=(0.0, np.inf)),
+            _p("Iz_B", m * k_default, "kg m^2", "yaw moment of inertia about the c.g., F_B",
+               bounds=(0.0, np.inf)),
+            _p("Iyz_B", 0.0, "kg m^2", "product of inertia  int y z dm, F_B"),
+            _p("R_l", R_o, "m", "effective pendulum length of the lateral sway", bounds=(1e-6, np.inf)),
+            _p("dX", 0.0, "1/m", "quadratic damping of the c.g. velocity along X_B, d_X/m"),
+            _p("dY", 0.0, "1/m", "quadratic damping of the c.g. velocity along Y_B, d_Y/m"),
+            _p("dN", 0.0, "m^2", "quadratic yaw damping, d_N/m"),
+            _p("dM", 0.0, "m^2", "quadratic pitch damping, d_M/m"),
+        ]
+        lin_reason = "eq. (4) is quadratic; free it for viscous damping"
+        ps += [
+            _p("cX", 0.0, "1/s", "linear damping along X_B per unit mass", EXCLUDED, lin_reason),
+            _p("cY", 0.0, "1/s", "linear damping along Y_B per unit mass", EXCLUDED, lin_reason),
+            _p("cN", 0.0, "m^2/s", "linear yaw damping per unit mass", EXCLUDED, lin_reason),
+            _p("cM", 0.0, "m^2/s", "linear pitch damping per unit mass", EXCLUDED, lin_reason),
+        ]
+        for n in INITIAL_STATE:
+            unit = "rad/s" if "_dot_" in n else "rad"
+            ps.append(_p(n, 0.0, unit, f"initial state {n.replace('_0', '')} at the first sample"))
+        ps += [
+            _p("rho_x_M", 0.0, "rad", "IMU orientation correction about X_M"),
+            _p("rho_y_M", 0.0, "rad", "IMU orientation correction about Y_M"),
+            _p("rho_z_M", 0.0, "rad", "IMU orientation correction about Z_M"),
+            _p("x_M", x, "m", "IMU position from O along X_B"),
+            _p("y_M", y, "m", "IMU position from O along Y_B", FIXED,
+               "measured; strongly correlated with e (paper)"),
+            _p("z_M", z, "m", "IMU position from O along Z_B"),
+            _p("bias_p", 0.0, "rad/s", "rate-gyro bias, p"),
+            _p("bias_q", 0.0, "rad/s", "rate-gyro bias, q"),
+            _p("bias_r", 0.0, "rad/s", "rate-gyro bias, r"),
+        ]
+        acc_reason = "correlated with gravity's share of the specific forces (paper)"
+        for c in ("ax", "ay", "az"):
+            ps.append(_p(f"bias_{c}", 0.0, "m/s^2", f"accelerometer bias, {c}",
+                         EXCLUDED, acc_reason))
+        return ParameterSet(ps)
+
+    # -- the model -----------------------------------------------------------------------------
+    def matrices(self, v: dict[str, np.ndarray], rig: Rig):
+        """M, K (B,4,4), and the damping kinematics jac (B,2,4), for a batch of parameter values.
+
+        Eq. (3) from station.model.generated (derived, not typed); the lateral sway's effective
+        length R_l replaces R_o in its decoupled equation.
+        """
+        R_o, d, m = rig.pendulum_length, rig.half_separation, rig.mass
+        struct = np.stack([v[n] for n in STRUCTURE], -1)
+        first, inverse = unique_rows(struct)
+        k = first.size
+        M = np.empty((k, 4, 4), dtype=np.complex128)
+        K = np.empty((k, 4, 4), dtype=np.complex128)
+        jac = np.empty((k, 2, 4), dtype=np.complex128)
+        for i, b in enumerate(first):
+            r, e, R_l = v["r"][b], v["e"][b], v["R_l"][b]
+            M[i], K[i] = generated.linear_mass_stiffness(
+                R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0)
+            J = generated.cg_velocity_jacobian(R_o, r, e)
+            jac[i] = J[:2]
+            M[i, 1, 1] = R_l ** 2
+            K[i, 1, 1] = G0 * R_l
+            jac[i, 1, 1] = J[1, 1] * R_l / R_o
+        return M[inverse], K[inverse], jac[inverse]
+
+    def system(self, v: dict[str, np.ndarray], rig: Rig) -> "System":
+        """The state-space pieces of eq. (5) for a batch of parameter values (B,)."""
+        M, K, jac = self.matrices(v, rig)
+        nb = M.shape[0]
+        Minv = np.linalg.inv(M)
+        A = -Minv @ K
+        F = np.zeros((nb, 8, 8), dtype=np.complex128)
+        F[:, :4, 4:] = np.eye(4)
+        F[:, 4:, :4] = A
+        Gm = np.zeros((nb, 8, 4), dtype=np.complex128)
+        Gm[:, 4:, :] = Minv
+        dc = np.stack([v[n] for n in DAMPING], -1)
+        x0 = np.stack([v[n] for n in INITIAL_STATE], -1)
+        return System(F, Gm, A, Minv, jac, dc, x0)
+
+    def outputs(self, values: Mapping[str, np.ndarray], t: np.ndarray, rig: Rig,
+                grid: Grid | None = None) -> np.ndarray:
+        """Model outputs y (B, N, 6) in F_M [rad/s, m/s^2] at sample times t (N,) [s].
+
+        values maps every parameter name to a (B,) array (complex for complex-step sensitivities).
+        """
+        grid = grid or Grid.for_times(t)
+        v = batch(values)
+        sy = self.system(v, rig)
+        xs, ws, member = propagate(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, grid.h, grid.n_steps,
+                                   structure=np.stack([v[n] for n in STRUCTURE], -1),
+                                   dynamics=np.stack([v[n] for n in DYNAMICS], -1))
+        node = grid.nodes(t)
+        if node is not None:
+            x = xs[:, node]  # samples on grid nodes
+        else:
+            xs, ws = xs[member], ws[member]
+            xd = xs @ np.swapaxes(sy.F, 1, 2) + ws @ np.swapaxes(sy.Gm, 1, 2)   # eq. (5)
+            x = grid.hermite(t, xs, xd, axis=1)
+            member = np.arange(member.size)
+        return self._observe(v, sy, np.ascontiguousarray(x), member, rig)
+
+    def _observe(self, v, sy: "System", xs: np.ndarray, member: np.ndarray, rig: Rig) -> np.ndarray:
+        """Eq. (6) (station.model.equations.observe) for states xs (K, N, 8) of batch v."""
+        c = np.ascontiguousarray
+        dt = xs.dtype
+        pos = np.stack([v["x_M"], v["y_M"], v["z_M"]], -1)
+        bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
+        return observe(xs, member, c(sy.A, dtype=dt), c(sy.Minv, dtype=dt), c(sy.jac, dtype=dt),
+                       c(sy.dc, dtype=dt), c(pos, dtype=dt), c(v["R_l"], dtype=dt),
+                       c(self.dcm(v, rig), dtype=dt), c(bias, dtype=dt), float(rig.pendulum_length), G0)
+
+    def sensitivities(self, values: Mapping[str, float], free: Sequence[str], t: np.ndarray, rig: Rig,
+                      grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs y0 (N,6) in F_M [rad/s, m/s^2] and exact sensitivities S (len(free), N, 6),
+        S[k] = dy0/d free[k], at sample times t (N,) [s], from real parameter values.
+
+        The tangent-linear model of `outputs` (station.model.tangent): one real trajectory and its
+        tangent matrix instead of a complex-step batch of 1 + len(free) trajectories.
+        """
+        return tangent_sensitivities(self, values, list(free), t, rig, grid or Grid.for_times(t))
+
+    def trajectory(self, values: Mapping[str, float], rig: Rig) -> Trajectory:
+        """Eq. (5) with the damping of eq. (4), and eq. (6), for one real parameter vector."""
+        v = batch(values)
+        sy = self.system(v, rig)
+        F, Gm, jac, dc = (np.ascontiguousarray(np.real(a[:1])) for a in (sy.F, sy.Gm, sy.jac, sy.dc))
+        real = System(*(np.real(a[:1]) for a in (sy.F, sy.Gm, sy.A, sy.Minv, sy.jac, sy.dc, sy.x0)))
+        vr = {k: np.real(a[:1]) for k, a in v.items()}
+
+        def rhs(_t, x):
+            w = damping_forces(x[None, None, :], jac, dc)[0, 0]
+            return F[0] @ x + Gm[0] @ w
+
+        def observe_states(x):
+            xs = np.ascontiguousarray(np.asarray(x, dtype=float)[None])
+            return self._observe(vr, real, xs, np.zeros(1, dtype=np.intp), rig)[0]
+
+        return Trajectory(rhs, observe_states, np.real(sy.x0[0]))
+
+    def dcm(self, v: dict[str, np.ndarray], rig: Rig) -> np.ndarray:
+        """C_MB (B,3,3): the small-rotation correction applied to the rig file's nominal orientation."""
+        psi, th, ph = np.radians(rig.imu_orientation_deg)
+        nominal = frames.dcm_from_euler(psi, th, ph)
+        rho = np.stack([v["rho_x_M"], v["rho_y_M"], v["rho_z_M"]], -1)
+        return frames.small_rotation(rho) @ nominal
+
+
+@dataclass(frozen=True)
+class System:
+    """Eq. (5) for a batch B: x' = F x + Gm w(x); A = -M^-1 K, Minv = M^-1, damping jac and dc, x0."""
+
+    F: np.ndarray
+    Gm: np.ndarray
+    A: np.ndarray
+    Minv: np.ndarray
+    jac: np.ndarray
+    dc: np.ndarray
+    x0: np.ndarray
