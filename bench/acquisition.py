@@ -3,7 +3,7 @@
     /work/venv/bin/python bench/acquisition.py [--samples 200000] [--rate 1000]
 
 A writer thread pushes pre-encoded line-protocol lines into a pty master as fast as the pty takes
-them; `station.live.run_live` reads the slave, decodes, writes the MCAP, detects swings and logs to
+them; `station.live.session.run_live` reads the slave, decodes, writes the MCAP, detects swings and logs to
 a Rerun save sink. Printed:
     decode only        LineDecoder.feed on the whole byte stream [samples/s]
     record only        RecordingWriter.write per sample [samples/s]

@@ -1,6 +1,6 @@
 """Benchmark: one complete fit of a 30 s Beaver swing from the rig's start values.
 
-Prints the median wall time of station.estimate.fit (modified Gauss-Newton, exact
+Prints the median wall time of station.estimation.fit (modified Gauss-Newton, exact
 tangent-linear sensitivities) beside a baseline fit of the same model, data and start values with
 scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobian '2-point'),
 and their ratio. Goal: at most 0.3 s, at least 10 times faster than the baseline.

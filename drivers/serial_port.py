@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
 from collections.abc import Callable
 
 import serial
@@ -57,9 +58,10 @@ class Reader(threading.Thread):
 
     port : an open port (`open_port`); the Reader does not close it
     decoder : anything with feed(bytes) -> list[ImuSample]
-    samples : queue the samples are put on (a new queue.Queue if neither it nor on_sample is given,
-        and the decoder hands samples back)
+    samples : queue the samples are put on (a new queue.Queue if no callback is given)
     on_sample : called with each sample, in this thread
+    on_batch : called once per read that decoded samples, with the time the read returned
+        (time.monotonic() [s]) and the list of its samples, in this thread
     send_first : bytes written to the port before reading (MAVLink's stream request)
 
     When the port fails (unplugged), `error` is set to PortError "port <port> vanished: <reason>"
@@ -69,12 +71,15 @@ class Reader(threading.Thread):
     def __init__(self, port: serial.SerialBase, decoder, *,
                  samples: queue.Queue | None = None,
                  on_sample: Callable[[ImuSample], None] | None = None,
+                 on_batch: Callable[[float, list[ImuSample]], None] | None = None,
                  send_first: bytes = b"") -> None:
         super().__init__(name=f"Reader({port.port})", daemon=True)
         self.port = port
         self.decoder = decoder
-        self.samples = samples if samples is not None or on_sample is not None else queue.Queue()
+        callback = on_sample is not None or on_batch is not None
+        self.samples = samples if samples is not None or callback else queue.Queue()
         self.on_sample = on_sample
+        self.on_batch = on_batch
         self.send_first = send_first
         self.error: BaseException | None = None
         self._stopping = threading.Event()
@@ -86,8 +91,12 @@ class Reader(threading.Thread):
             data = self._port_call(lambda: self.port.read(min(max(self.port.in_waiting, 1), READ_SIZE)))
             if data is None:
                 return
+            arrived = time.monotonic()
             try:
-                for sample in self.decoder.feed(data):
+                batch = self.decoder.feed(data)
+                if batch and self.on_batch is not None:
+                    self.on_batch(arrived, batch)
+                for sample in batch:
                     if self.samples is not None:
                         self.samples.put(sample)
                     if self.on_sample is not None:

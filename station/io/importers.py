@@ -28,6 +28,7 @@ import numpy as np
 
 from ..constants import G0, MIN_IMPORT_SECONDS, MIN_SAMPLES
 from ..errors import DataError
+from .files import open_input
 from ..rig import Rig
 from ..series import CHANNELS, ImuSeries
 
@@ -133,14 +134,8 @@ def import_csv(path: str | Path, rig: Rig, maps: Mapping[str, tuple[str, str | N
         if channel not in UNITS:
             raise DataError(f"{where}: unknown channel {channel!r} in the column map "
                             f"(expected one of: t, {', '.join(CHANNELS)})")
-    try:
-        f = open(path, newline="", encoding="utf-8-sig", errors="replace")
-    except FileNotFoundError:
-        raise DataError(f"{where}: file not found") from None
-    except IsADirectoryError:
-        raise DataError(f"{where}: is a directory, expected a CSV file") from None
-    except OSError as e:
-        raise DataError(f"{where}: cannot read: {e.strerror}") from None
+    f = open_input(path, DataError, "file", "a CSV file", "r", newline="", encoding="utf-8-sig",
+                   errors="replace")
     with f:
         reader = csv.reader(f)
         try:

@@ -32,6 +32,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from .. import __version__
 from ..errors import RecordingError
 from ..rig import Rig
+from .files import open_input
 from .rigfile import dump_rig, parse_rig
 from .stamps import iso_stamp
 from ..series import CHANNELS, ImuSeries
@@ -310,15 +311,7 @@ def _whole_extent(f: IO[bytes], size: int, where: str) -> tuple[int, bool]:
 
 def _read_raw(path: str | Path) -> _Raw:
     where = str(path)
-    p = Path(path)
-    try:
-        f = open(p, "rb")
-    except FileNotFoundError:
-        raise RecordingError(f"{where}: recording not found") from None
-    except IsADirectoryError:
-        raise RecordingError(f"{where}: is a directory, expected an .mcap recording") from None
-    except OSError as e:
-        raise RecordingError(f"{where}: cannot read recording: {e.strerror}") from None
+    f = open_input(path, RecordingError, "recording", "an .mcap recording")
     raw = _Raw()
     with f:
         raw.size = os.fstat(f.fileno()).st_size

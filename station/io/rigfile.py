@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import RigFileError
+from .files import open_input
 from ..rig import (DEFAULT_FILTER_DELAY, DEFAULT_ORIENTATION_DEG, DEFAULT_RESOLUTION, ORIENTATION_RANGE_DEG,
                    Rig)
 
@@ -176,15 +177,8 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
 def load_rig(path: str | Path) -> Rig:
     """A Rig read from a rig file; RigFileError if the file is missing, unreadable or invalid."""
     source = str(path)
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise RigFileError(f"{source}: rig file not found") from None
-    except IsADirectoryError:
-        raise RigFileError(f"{source}: is a directory, expected a rig file (.toml)") from None
-    except OSError as e:
-        raise RigFileError(f"{source}: cannot read rig file: {e.strerror}") from None
+    with open_input(path, RigFileError, "rig file", "a rig file (.toml)") as f:
+        data = f.read()
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:

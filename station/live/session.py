@@ -1,16 +1,5 @@
-"""Live recording: port -> decoder -> MCAP recording -> swing detection -> fit -> results and Rerun.
-
-    Reader thread (drivers)            main thread                          fit worker (1 thread)
-    read() -> decoder.feed -> queue -> RecordingWriter.write  (every sample)
-                                       SwingDetector.feed      -> swing ended -> fit(series, rig)
-                                       Viz.log_samples (batches)                  |
-                                       status line              <-----------------'
-                                       result line, .fits.json, Viz.log_fit
-
-Every sample the decoder yields is written to the recording first, then fed to the detector, in
-arrival order, in one thread; a swing's fit is given exactly those samples' floats (the recording
-stores them as JSON, which reads back to the same floats). `run_replay` drives the same pipeline
-from a recording, so a replay finds the same swings and gives the same fits, bit for bit.
+"""Live sessions: `run_live` (port -> reader thread -> the pipeline of station.live.pipeline) and
+`run_replay` (a recording through the same pipeline: the same swings and fits, bit for bit).
 
 Stopping: `stop_event` (the CLI sets it on Ctrl-C and SIGTERM), `seconds` of samples, or the port
 vanishing (summary.exit_code 3). In every case the samples received are written, the recording is
@@ -81,26 +70,6 @@ class LiveSummary:
     def exit_code(self) -> int:
         """0, or EXIT_DEVICE_GONE (3) if the device vanished."""
         return EXIT_DEVICE_GONE if self.stop_reason in (STOP_DEVICE, STOP_SILENT) else 0
-
-
-class _Batches:
-    """Stands in for the decoder in the Reader: feeds it and queues each read's samples as one batch,
-    stamped with the time the read returned (one queue operation per read, not per sample)."""
-
-    def __init__(self, decoder, out: queue.Queue) -> None:
-        self.decoder = decoder
-        self.out = out
-
-    @property
-    def stats(self):
-        return self.decoder.stats
-
-    def feed(self, data: bytes) -> list[ImuSample]:
-        arrived = time.monotonic()
-        samples = self.decoder.feed(data)
-        if samples:
-            self.out.put((arrived, samples))
-        return []
 
 
 def _detector_options(options: DetectorOptions | None, swing_seconds: float | None) -> DetectorOptions:
@@ -188,7 +157,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     pipe = Pipeline(rig, writer, SwingDetector(opts), viz, fits_out, status, result_stream,
                     model, latency_log)
     q: queue.Queue = queue.Queue()
-    reader = Reader(port, _Batches(decoder, q), send_first=send_first)
+    reader = Reader(port, decoder, on_batch=lambda arrived, samples: q.put((arrived, samples)),
+                    send_first=send_first)
     summary = LiveSummary(out_path, None)
     wall0 = time.monotonic()
     last_data, last_count = wall0, 0

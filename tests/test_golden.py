@@ -1,0 +1,94 @@
+"""Golden outputs: the linear variant's fits and `station fit --json` stay what they were.
+
+tests/golden/fits-e05ef2d.json holds, as float.hex(), the fits made on main before the architecture
+change (commit e05ef2d): the 20 seeds of the honesty study, the seed-0 swing gyro-only and the
+8 Crazyflie real-data yaw fits. On the machine that made them today's fits are equal bit for bit;
+the tests allow 1e-12 relative so that another BLAS build's last-bit rounding does not fail them,
+while any change of the arithmetic (an equation, a step, a start value) does.
+
+tests/golden/fit-beaver-seed0.json is `station fit --json` of `station simulate` (the preset's
+default seed): every key and string equal, every number within 1e-12 relative.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import beaver_swing
+from station.cli import main
+from station.estimation import fit
+from station.series import ImuSeries
+
+GOLDEN = Path(__file__).parent / "golden"
+FITS = json.loads((GOLDEN / "fits-e05ef2d.json").read_text())["fits"]
+REL = 1e-12
+
+
+def assert_fit_equals(res, ref: dict, where: str) -> None:
+    assert res.converged == ref["conv"] and res.iterations == ref["iters"], where
+    assert res.warnings == ref["warnings"], where
+    for field, got in (("values", {p.name: p.value for p in res.params}), ("sigma", res.sigma),
+                       ("sigma_c", res.sigma_corrected), ("rms", res.residual_rms)):
+        want = {k: float.fromhex(v) for k, v in ref[field].items()}
+        assert set(got) == set(want), (where, field)
+        for k, w in want.items():
+            g = float(got[k])
+            if math.isnan(w):
+                assert math.isnan(g), (where, field, k)
+            else:
+                assert abs(g - w) <= REL * max(abs(w), 1e-300), (where, field, k, g.hex(), w.hex())
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_honesty_seeds_fit_as_before(seed):
+    rig, series = beaver_swing(seed)
+    assert_fit_equals(fit(series, rig), FITS[f"seed{seed}"], f"seed {seed}")
+
+
+def test_gyro_only_fits_as_before():
+    rig, s = beaver_swing(0)
+    y = s.y.copy()
+    y[:, 3:] = np.nan
+    assert_fit_equals(fit(ImuSeries(s.t, y, s.t_acq), rig), FITS["gyro"], "gyro-only")
+
+
+@pytest.mark.parametrize("axis,run", [(a, k) for a in ("Izz", "Iyy") for k in (1, 2, 3, 4)])
+def test_real_data_fits_as_before(axis, run):
+    import test_realdata as tr
+    from station.io.importers import import_csv
+    from station.io.rigfile import load_rig
+    data = tr.DATA
+    if not (data / "BaseModel").is_dir():
+        pytest.skip(f"real data not found at {data}")
+    rig = load_rig(tr.RIGS / f"crazyflie-{axis.lower()}.toml")
+    series = import_csv(data / "BaseModel" / f"BaseModel_{axis}_Log-{run}.csv", rig, tr.MAPS)
+    assert_fit_equals(tr.yaw_fit(series, rig, axis), FITS[f"real-{axis}-{run}"], f"{axis} run {run}")
+
+
+def _same(got, want, path="$"):
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and list(got) == list(want), (path, sorted(set(got) ^ set(want)))
+        for k in want:
+            if k != "software_version":
+                _same(got[k], want[k], f"{path}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want)):
+            _same(g, w, f"{path}[{i}]")
+    elif isinstance(want, float):
+        assert isinstance(got, (int, float)) and abs(got - want) <= REL * abs(want), (path, got, want)
+    else:
+        assert got == want, (path, got, want)
+
+
+def test_station_fit_json_is_unchanged(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "-o", "sw.mcap"]) == 0
+    capsys.readouterr()
+    assert main(["fit", "sw.mcap", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    _same(got, json.loads((GOLDEN / "fit-beaver-seed0.json").read_text()))
