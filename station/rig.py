@@ -32,6 +32,9 @@ class Rig:
     pendulum_length : R_o, length of each arm between hinge lines [m]
     half_separation : d, half the distance between the two arms [m]
     arm_mass : mass of each arm [kg]; None if not given
+    arm_cg : distance of each arm's c.g. below its upper hinge [m]; None: R_o / 2 (a uniform rod)
+    arm_inertia : each arm's moment of inertia about its c.g., perpendicular to it [kg m^2];
+        None: that of a uniform rod, arm_mass R_o^2 / 12
     mass : m, total suspended mass (aircraft and the rig parts fixed to it) [kg]
     imu_position : (x_M, y_M, z_M) of F_M's origin from O, in F_B axes [m]
     imu_orientation_deg : nominal (psi_M, theta_M, phi_M), yaw-pitch-roll of F_M relative to F_B [deg]
@@ -51,5 +54,7 @@ class Rig:
     filter_delay: float = DEFAULT_FILTER_DELAY
     resolution: tuple[float, float, float, float, float, float] = DEFAULT_RESOLUTION
     arm_mass: float | None = None
+    arm_cg: float | None = None
+    arm_inertia: float | None = None
     source: str | None = field(default=None, compare=False)
     text: str | None = field(default=None, compare=False, repr=False)

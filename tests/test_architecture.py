@@ -28,18 +28,19 @@ ALLOWED: dict[str, set[str]] = {
     "station.simulation": VALUES | {"station.model"},
     "station.estimation": VALUES | {"station.model", "station.swings"},
     "station.report": VALUES | {"station.estimation"},
+    "station.diagnosis": VALUES | {"station.model", "station.estimation", "station.simulation"},
     "station.io": VALUES | {"station.model", "station.simulation", "station.estimation", "station.swings",
-                            "station.io"},
-    "station.viz": VALUES | {"station.io", "station.report", "station.estimation"},
+                            "station.diagnosis", "station.io"},
+    "station.viz": VALUES | {"station.io", "station.report", "station.estimation", "station.diagnosis"},
     "station.live": VALUES | {"station.io", "station.viz", "station.report", "station.estimation",
-                              "station.swings", "station.simulation", "drivers"},
+                              "station.swings", "station.simulation", "station.diagnosis", "drivers"},
     "station.cli": VALUES | {"station.io", "station.viz", "station.report", "station.estimation",
                              "station.swings", "station.simulation", "station.live", "station.model",
-                             "drivers"},
+                             "station.diagnosis", "drivers"},
     "drivers": set(),
 }
 CORE = ("values", "station.swings", "station.model", "station.simulation", "station.estimation",
-        "station.report")
+        "station.report", "station.diagnosis")
 # libraries that do file, device, terminal or viewer I/O: the edges' business
 IO_LIBRARIES = {"mcap", "rerun", "serial", "click", "tomllib", "pymavlink", "socket", "subprocess",
                 "shutil", "tempfile", "sys", "pathlib"}

@@ -99,28 +99,32 @@ def test_generated_functions_take_complex_steps():
         np.testing.assert_allclose(M.imag / h, (M_hi - M_lo) / (2 * eps), rtol=1e-7, atol=1e-8)
         np.testing.assert_allclose(K.imag / h, (K_hi - K_lo) / (2 * eps), rtol=1e-7, atol=1e-7)
         np.testing.assert_array_equal(M.real, paper_eq3(**p)[0])
-    M, K = generated.arms_mass_stiffness(**p, arm_mass_ratio=0.01 + 1j * h)
+    M, K = generated.arms_mass_stiffness(**p, mk=0.01 + 1j * h, mg=0.005)
     assert M.dtype == np.complex128
-    np.testing.assert_allclose(M.imag / h, 2 / 3 * np.diag([p["R_o"]**2, p["R_o"]**2, p["d"]**2, 0]), rtol=1e-14)
+    np.testing.assert_allclose(M.imag / h, 2 * np.diag([p["R_o"]**2, p["R_o"]**2, p["d"]**2, 0]), rtol=1e-14)
     assert generated.cg_velocity_jacobian(2.0 + 1j * h, 0.5, 0.1).imag[0, 0] == h
 
 
-def test_generated_file_is_up_to_date_with_derive_py():
+def test_generated_files_are_up_to_date_with_derive_py():
+    from station.model import generated_exact
     derive_py = Path(generated.__file__).with_name("derive.py")
-    assert generated.SOURCE_HASH == hashlib.sha256(derive_py.read_bytes()).hexdigest(), (
-        "station/model/generated.py is stale: derive.py changed since it was generated; "
-        "run `python -m station.model.derive`")
+    digest = hashlib.sha256(derive_py.read_bytes()).hexdigest()
+    for module in (generated, generated_exact):
+        assert module.SOURCE_HASH == digest, (
+            f"{module.__file__} is stale: derive.py changed since it was generated; "
+            "run `python -m station.model.derive`")
 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_arms_variant_reduces_to_base_and_adds_two_slender_rods(seed):
+    """Pinned arms with a uniform rod's mass ratios, mk = mu/3 and mg = mu/2, are the hand-worked rods."""
     p = random_geometry(np.random.default_rng(seed))
-    M0, K0 = generated.arms_mass_stiffness(**p, arm_mass_ratio=0.0)
+    M0, K0 = generated.arms_mass_stiffness(**p, mk=0.0, mg=0.0)
     M, K = generated.linear_mass_stiffness(**p)
     np.testing.assert_allclose(M0, M, rtol=1e-15, atol=0)
     np.testing.assert_allclose(K0, K, rtol=1e-15, atol=0)
     mu = 15.0 / 1916.0  # the paper's arms (15 kg each) on its 1916 kg Beaver
-    M_arms, K_arms = generated.arms_mass_stiffness(**p, arm_mass_ratio=mu)
+    M_arms, K_arms = generated.arms_mass_stiffness(**p, mk=mu / 3, mg=mu / 2)
     M_ref, K_ref = arms_by_hand(**p, mu=mu)
     np.testing.assert_allclose(M_arms, M_ref, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(K_arms, K_ref, rtol=1e-14, atol=1e-15)
@@ -133,7 +137,7 @@ def derived():
     """(derive module, base LinearModel, arms LinearModel), derived once for the module."""
     pytest.importorskip("sympy")
     from station.model import derive
-    return derive, derive.derive(), derive.derive(derive.ARMS)
+    return derive, derive.derive(), derive.derive(derive.PINNED_ARMS)
 
 
 def test_derivation_simplifies_exactly_to_eq3(derived):
@@ -171,7 +175,7 @@ def test_generated_code_evaluates_the_derivation(derived):
     D, base, arms = derived
     p = random_geometry(np.random.default_rng(7))
     mu = 0.02
-    subs = {getattr(D, n): v for n, v in p.items()} | {D.arm_mass_ratio: mu}
+    subs = {getattr(D, n): v for n, v in p.items()} | {D.mk: mu / 3, D.mg: mu / 2}
 
     def num(mat):
         return np.array(mat.xreplace(subs).evalf(), dtype=float)
@@ -179,13 +183,13 @@ def test_generated_code_evaluates_the_derivation(derived):
     M, K = generated.linear_mass_stiffness(**p)
     np.testing.assert_allclose(M, num(base.mass), rtol=1e-14)
     np.testing.assert_allclose(K, num(base.stiffness), rtol=1e-14)
-    M_a, K_a = generated.arms_mass_stiffness(**p, arm_mass_ratio=mu)
+    M_a, K_a = generated.arms_mass_stiffness(**p, mk=mu / 3, mg=mu / 2)
     np.testing.assert_allclose(M_a, num(arms.mass), rtol=1e-14)
     np.testing.assert_allclose(K_a, num(arms.stiffness), rtol=1e-14)
     np.testing.assert_allclose(generated.cg_velocity_jacobian(p["R_o"], p["r"], p["e"]),
                                num(base.cg_velocity), rtol=1e-14)
-    assert sp.simplify(arms.mass.subs(D.arm_mass_ratio, 0) - base.mass) == sp.zeros(4, 4)
-    assert sp.simplify(arms.stiffness.subs(D.arm_mass_ratio, 0) - base.stiffness) == sp.zeros(4, 4)
+    assert sp.simplify(arms.mass.subs({D.mk: 0, D.mg: 0}) - base.mass) == sp.zeros(4, 4)
+    assert sp.simplify(arms.stiffness.subs({D.mk: 0, D.mg: 0}) - base.stiffness) == sp.zeros(4, 4)
 
 
 # --------------------------------------------------------------------------- exact nonlinear model
@@ -241,7 +245,7 @@ def test_exact_energies_at_small_amplitude_match_the_quadratic_forms(derived, va
         M, K = generated.linear_mass_stiffness(**p)
     else:
         model = NumericNonlinear(D, D.ARMS, values)
-        M, K = generated.arms_mass_stiffness(**p, arm_mass_ratio=mu)
+        M, K = generated.arms_mass_stiffness(**p, mk=mu / 3, mg=mu / 2)
     rest = model.solve_dependent(np.zeros(4), [0.0, 0.0])
     np.testing.assert_allclose(rest, 0.0, atol=1e-15)
     v0 = model.potential(rest)

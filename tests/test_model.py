@@ -133,6 +133,6 @@ def test_variant_registry(name):
 
 
 def test_generated_module_has_arms_variant():
-    M, K = generated.arms_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0, 0.0)
+    M, K = generated.arms_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0, 0.0, 0.0)
     M0, K0 = generated.linear_mass_stiffness(2.5, 1.0, 0.4, 0.0, 3.3, 5.1, 0.0, G0)
     assert np.allclose(M, M0) and np.allclose(K, K0)

@@ -78,6 +78,8 @@ def rig_metadata(rig: Rig) -> dict[str, str]:
         "pendulum_length_m": repr(rig.pendulum_length),
         "half_separation_m": repr(rig.half_separation),
         "arm_mass_kg": "" if rig.arm_mass is None else repr(rig.arm_mass),
+        "arm_cg_m": "" if rig.arm_cg is None else repr(rig.arm_cg),
+        "arm_inertia_kg_m2": "" if rig.arm_inertia is None else repr(rig.arm_inertia),
         "mass_kg": repr(rig.mass),
     }
     out |= {f"imu_position_{a}_m": repr(v) for a, v in zip("xyz", rig.imu_position)}

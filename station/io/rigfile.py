@@ -120,7 +120,7 @@ _ANGLE = (f"within [{ORIENTATION_RANGE_DEG[0]:g}, {ORIENTATION_RANGE_DEG[1]:g}]"
           lambda v: ORIENTATION_RANGE_DEG[0] <= v <= ORIENTATION_RANGE_DEG[1])
 
 _TABLES: dict[str, tuple[str, ...]] = {
-    "rig": ("pendulum_length", "half_separation", "arm_mass"),
+    "rig": ("pendulum_length", "half_separation", "arm_mass", "arm_cg", "arm_inertia"),
     "body": ("mass",),
     "imu": ("position", "orientation", "filter_delay", "resolution"),
 }
@@ -159,6 +159,11 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
                                  "half the distance d between the arms", _POSITIVE),
         arm_mass=c.number(rig_t, "rig", "arm_mass", "kg", "the mass of each arm", _NON_NEGATIVE,
                           default=None),
+        arm_cg=c.number(rig_t, "rig", "arm_cg", "m", "each arm's c.g. below its upper hinge", _POSITIVE,
+                        default=None),
+        arm_inertia=c.number(rig_t, "rig", "arm_inertia", "kg m^2",
+                             "each arm's inertia about its c.g., perpendicular to it", _NON_NEGATIVE,
+                             default=None),
         mass=c.number(body_t, "body", "mass", "kg", "the total suspended mass", _POSITIVE),
         imu_position=c.vector(imu_t, "imu", "position", ("m",) * 3, "the IMU position from O in F_B",
                               _ANY, ("x", "y", "z")),
@@ -207,6 +212,10 @@ def dump_rig(rig: Rig) -> str:
     ]
     if rig.arm_mass is not None:
         lines.append(f"arm_mass = {_toml_float(rig.arm_mass)}  # each arm [kg]")
+    if rig.arm_cg is not None:
+        lines.append(f"arm_cg = {_toml_float(rig.arm_cg)}  # each arm's c.g. below its upper hinge [m]")
+    if rig.arm_inertia is not None:
+        lines.append(f"arm_inertia = {_toml_float(rig.arm_inertia)}  # about the arm's c.g. [kg m^2]")
     lines += [
         "",
         "[body]",

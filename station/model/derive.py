@@ -94,13 +94,21 @@ Ix, Iy, Iz, Ixy, Ixz, Iyz = sp.symbols("Ix Iy Iz Ixy Ixz Iyz", real=True)
 m_a = sp.Symbol("m_a", real=True)  # mass of one pendulum arm [kg]
 # Inertia per unit mass [m^2] and arm mass ratio m_a/m [-]: the parameters of the generated code.
 Iy_m, Iz_m, Iyz_m = sp.symbols("Iy_m Iz_m Iyz_m", real=True)
+Ix_m, Ixy_m, Ixz_m = sp.symbols("Ix_m Ixy_m Ixz_m", real=True)
 arm_mass_ratio = sp.Symbol("arm_mass_ratio", real=True)
+# Each arm as seen from the body (a rod pinned at its upper hinge, no inertia about its own axis):
+# kinetic energy mk m |v_low|^2 / 2, potential -mg m g Z_low, per lower hinge; mk = I_P / (m R_o^2),
+# mg = m_arm c / (m R_o) with I_P the arm's inertia about the upper hinge and c its c.g. from there.
+mk, mg = sp.symbols("mk mg", real=True)
+xM, yM, zM = sp.symbols("x_M y_M z_M", real=True)   # IMU position from O in F_B [m]
 
 COORDINATE_NAMES = ("R", "sigma", "tau", "psi", "theta", "phi")
 INDEPENDENT = ("sigma", "tau", "psi", "theta")
 DEPENDENT = ("R", "phi")
 X_SYMBOLS: tuple[sp.Symbol, ...] = sp.symbols(" ".join(COORDINATE_NAMES), real=True)
 XD_SYMBOLS: tuple[sp.Symbol, ...] = sp.symbols(" ".join(n + "_d" for n in COORDINATE_NAMES), real=True)
+XDD_SYMBOLS: tuple[sp.Symbol, ...] = sp.symbols(" ".join(n + "_dd" for n in COORDINATE_NAMES), real=True)
+GENERATED_EXACT_PATH = Path(__file__).with_name("generated_exact.py")
 
 
 @dataclass(frozen=True)
@@ -133,9 +141,11 @@ class Kinematics:
     def plain(self, expr: sp.Expr) -> sp.Expr:
         """expr with the coordinates and their rates as the plain symbols X_SYMBOLS, XD_SYMBOLS."""
         t = me.dynamicsymbols._t
-        # Rates first, so that x(t) -> x does not turn dx/dt into d(x)/dt = 0.
+        # Accelerations, then rates, so that x(t) -> x does not turn dx/dt into d(x)/dt = 0.
+        accelerations = {c.diff(t, 2): s for c, s in zip(self.coordinates, XDD_SYMBOLS)}
         rates = {c.diff(t): s for c, s in zip(self.coordinates, XD_SYMBOLS)}
-        return sp.sympify(expr).xreplace(rates).xreplace(dict(zip(self.coordinates, X_SYMBOLS)))
+        return (sp.sympify(expr).xreplace(accelerations).xreplace(rates)
+                .xreplace(dict(zip(self.coordinates, X_SYMBOLS))))
 
 
 class ExtraBody(Protocol):
@@ -167,6 +177,27 @@ class SlenderRod:
 
 
 ARMS: tuple[SlenderRod, ...] = (SlenderRod("arm P-P'", "P", "P'", m_a), SlenderRod("arm Q-Q'", "Q", "Q'", m_a))
+
+
+@dataclass(frozen=True)
+class PinnedArm:
+    """An arm pinned at its upper hinge (fixed), seen by the body through its lower hinge `low`.
+
+    Its velocity field is omega x (point - P) with |omega_perp| = |v_low| / R_o (the arm keeps its
+    length), so exactly T = I_P |v_low|^2 / (2 R_o^2) and V = -m_arm g (c / R_o) Z_low: a kinetic mass
+    mk m = I_P / R_o^2 and a gravitational mass mg m = m_arm c / R_o at the lower hinge (a uniform
+    rod: mk = m_arm / (3 m), mg = m_arm / (2 m)). No inertia about the arm's own axis (its spin is free).
+    """
+
+    name: str
+    low: str
+
+    def energies(self, kin: Kinematics) -> tuple[sp.Expr, sp.Expr]:
+        v = kin.velocity(self.low)
+        return mk * m * v.dot(v) / 2, -mg * m * g * kin.height_down(self.low)
+
+
+PINNED_ARMS: tuple[PinnedArm, ...] = (PinnedArm("arm P-P'", "P'"), PinnedArm("arm Q-Q'", "Q'"))
 
 
 def rig_kinematics() -> Kinematics:
@@ -329,6 +360,187 @@ def derive(extra_bodies: Sequence[ExtraBody] = ()) -> LinearModel:
     return LinearModel(mass, stiffness, forces, cg_velocity, rate_jacobian, dependent, q)
 
 
+# --------------------------------------------------------------------------- exact equations
+
+EXACT_PARAMETERS: tuple[sp.Symbol, ...] = (R_o, d, r, e, g, Ix_m, Iy_m, Iz_m, Ixy_m, Ixz_m, Iyz_m, mk, mg,
+                                           xM, yM, zM)
+"""The parameter vector p of the generated exact equations, per unit aircraft mass where it is a
+mass property: R_o, d, r, e [m], g [m/s^2], Ix..Iyz / m [m^2], mk, mg [-], x_M, y_M, z_M [m]."""
+
+
+@dataclass(frozen=True)
+class ExactEquations:
+    """The rig's exact equations of motion in the six coordinates x = [R, sigma, tau, psi, theta, phi],
+    from the Lagrangian of the aircraft and the pinned arms with the arm constraints f(x) = 0 (eq. (1)
+    with its multipliers), per unit aircraft mass, with no truncation:
+
+        M(x) x'' + b(x, x') = Q + A(x)^T lambda,      A(x) x'' + a(x, x') = 0
+
+    mass : M (6x6) [m^2 or m, per row]; bias : b = d/dt(dT/dx')|_{x''=0} - dT/dx + dV/dx (6)
+    constraints : f (2) [m^2]; constraint_jacobian : A = df/dx (2x6); constraint_bias : a = (dA/dt) x' (2)
+    cg_velocity : J (3x6), the c.g. velocity in F_B is J x' [m/s] (exact, for the damping of eq. (4))
+    rates : W (3x6), the body rates omega_B = W x' [rad/s] (and the gyros' signal)
+    imu : (Ji (3x6), ci (3)): the specific force at the IMU in F_B is Ji x'' + ci [m/s^2]
+    dependent : (R, phi) in closed form of q = [sigma, tau, psi, theta] (the constraints solved exactly)
+    Q (generalized forces per unit mass) is built by the caller from J and W by virtual power.
+    """
+
+    mass: sp.Matrix
+    bias: sp.Matrix
+    constraints: sp.Matrix
+    constraint_jacobian: sp.Matrix
+    constraint_bias: sp.Matrix
+    cg_velocity: sp.Matrix
+    rates: sp.Matrix
+    imu: tuple[sp.Matrix, sp.Matrix]
+    dependent: tuple[sp.Expr, sp.Expr]
+
+
+def exact_equations() -> ExactEquations:
+    """Derive the exact equations of the aircraft on two pinned arms (mk, mg; massless for mk = mg = 0).
+
+    T and V are those of `nonlinear_model(PINNED_ARMS)`; with p = dT/dx', Lagrange's equations give
+    M = dp/dx', b = sum_k dp/dx_k x'_k - dT/dx + dV/dx. The dependent coordinates: with u = B_y - e_y
+    (F_B's y axis minus F_I's), the two arm constraints are O.u = 0 and |O|^2 = R_o^2 - d^2 |u|^2;
+    B_y = a cos(phi) + b sin(phi) with a, b the body's y and z axes at phi = 0, so
+    phi = asin(C / sqrt(A^2 + B^2)) - atan(A / B) with A = o.a, B = o.b, C = o.e_y (o = O / |O|), and
+    R = sqrt(R_o^2 - d^2 (2 - 2 B_y.e_y)) - R_o (the branch through rest).
+    """
+    nl = nonlinear_model(PINNED_ARMS)
+    x, xd, xdd = X_SYMBOLS, XD_SYMBOLS, XDD_SYMBOLS
+    per_unit = {Ix: Ix_m * m, Iy: Iy_m * m, Iz: Iz_m * m, Ixy: Ixy_m * m, Ixz: Ixz_m * m, Iyz: Iyz_m * m}
+    T = sp.expand(nl.kinetic.xreplace(per_unit) / m)
+    V = sp.expand(nl.potential.xreplace(per_unit) / m)
+    momenta = [sp.diff(T, v) for v in xd]
+    mass = sp.Matrix(6, 6, lambda i, j: sp.diff(momenta[i], xd[j]))
+    bias = sp.Matrix([sum(sp.diff(momenta[i], x[k]) * xd[k] for k in range(6)) - sp.diff(T, x[i])
+                      + sp.diff(V, x[i]) for i in range(6)])
+    f = sp.Matrix(nl.constraints)
+    A = f.jacobian(x)
+    a = (A * sp.Matrix(xd)).jacobian(x) * sp.Matrix(xd)
+
+    kin = rig_kinematics()
+    B, N = kin.body, kin.inertial
+    v_cg = kin.plain(kin.velocity("G").to_matrix(B))
+    omega = kin.plain(B.ang_vel_in(N).to_matrix(B))
+    J = v_cg.jacobian(xd)
+    W = omega.jacobian(xd)
+    imu = kin.points["O"].locatenew("IMU", xM * B.x + yM * B.y + zM * B.z)
+    acc = imu.pos_from(kin.points["origin"]).dt(N).dt(N)
+    specific = kin.plain((acc - g * N.z).to_matrix(B))      # gravity along +Z_I
+    Ji = specific.jacobian(xdd)
+    ci = specific.xreplace({s_: 0 for s_ in xdd})
+
+    return ExactEquations(mass, bias, f, A, a, J, W, (Ji, ci), exact_equations_dependent(kin))
+
+
+def _numba_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
+                  outputs: Sequence[tuple[str, sp.Matrix]], doc: str) -> str:
+    """A numba function filling output arrays from input arrays, the expressions shared by CSE.
+
+    inputs : (argument name, the symbols read from it in order); outputs : (argument name, matrix)
+    The code is generic in the number type (real or complex-step) and uses numpy's functions.
+    """
+    exprs = [e for _, mat in outputs for e in mat]
+    replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t_"), optimizations="basic")
+    lines = [f"@numba.njit(cache=True)", f"def {name}({', '.join([n for n, _ in inputs] + [n for n, _ in outputs])}):",
+             f'    """{doc}"""']
+    for arg, syms in inputs:
+        for k, sym in enumerate(syms):
+            lines.append(f"    {sym} = {arg}[{k}]")
+    printer = sp.printing.pycode
+
+    def code(e):
+        return printer(e).replace("math.", "np.")
+
+    for sym, e in replacements:
+        lines.append(f"    {sym} = {code(e)}")
+    it = iter(reduced)
+    for out, mat in outputs:
+        for i in range(mat.rows):
+            for j in range(mat.cols):
+                idx = f"{i}, {j}" if mat.cols > 1 else f"{i}"
+                lines.append(f"    {out}[{idx}] = {code(next(it))}")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class BodyKinematics:
+    """What the exact dynamics need of the rig's kinematics, exact, as functions of x, x'.
+
+    O : the lower hinge line's midpoint in F_I (3) [m];  JO : dO/dx (3x6), so v_O = JO x';
+    dJO : (dJO/dt) x' (3), so a_O = JO x'' + dJO [m/s^2]
+    R : R_IB (3x3), F_B components to F_I;  Jw : omega_B = Jw x' (3x6), body rates in F_B;
+    dJw : (dJw/dt) x' (3), so alpha_B = Jw x'' + dJw [rad/s^2]
+    dependent : (R, phi) of q in closed form (see `exact_equations`)
+    Every other point of the body (G, P', Q', the IMU) follows from O and the rotation (a rigid body),
+    and the dynamics from Kane's form of Lagrange's equations (station.model.exact), which
+    tests/test_exact.py holds equal to `exact_equations`.
+    """
+
+    O: sp.Matrix
+    JO: sp.Matrix
+    dJO: sp.Matrix
+    R: sp.Matrix
+    Jw: sp.Matrix
+    dJw: sp.Matrix
+    dependent: tuple[sp.Expr, sp.Expr]
+
+
+def body_kinematics() -> BodyKinematics:
+    """The kinematics of `BodyKinematics`, from `rig_kinematics` (no hand algebra)."""
+    kin = rig_kinematics()
+    B, N = kin.body, kin.inertial
+    x, xd = X_SYMBOLS, XD_SYMBOLS
+    O = kin.plain(kin.position("O").to_matrix(N))
+    JO = O.jacobian(x)
+    dJO = (JO * sp.Matrix(xd)).jacobian(x) * sp.Matrix(xd)
+    R = kin.plain(N.dcm(B))
+    w = kin.plain(B.ang_vel_in(N).to_matrix(B))
+    Jw = w.jacobian(xd)
+    dJw = (Jw * sp.Matrix(xd)).jacobian(x) * sp.Matrix(xd)
+    return BodyKinematics(O.applyfunc(sp.simplify), JO.applyfunc(sp.simplify), dJO.applyfunc(sp.simplify),
+                          R, Jw.applyfunc(sp.simplify), dJw.applyfunc(sp.simplify), exact_equations_dependent(kin))
+
+
+def exact_equations_dependent(kin: Kinematics) -> tuple[sp.Expr, sp.Expr]:
+    """(R, phi) of q = [sigma, tau, psi, theta] in closed form (derivation in `exact_equations`)."""
+    B, N = kin.body, kin.inertial
+    R_, sig, tau, psi, th, phi = X_SYMBOLS
+    o = kin.plain(kin.position("O").to_matrix(N)).xreplace({R_: 0}) / R_o
+    by = kin.plain(B.y.to_matrix(N))
+    bz = kin.plain(B.z.to_matrix(N))
+    ay, az = by.xreplace({phi: 0}), bz.xreplace({phi: 0})
+    A_, B_, C_ = (o.T * ay)[0], (o.T * az)[0], o[1]
+    phi_exact = sp.asin(C_ / sp.sqrt(A_**2 + B_**2)) - sp.atan(A_ / B_)
+    byy = by[1].xreplace({phi: phi_exact})
+    return sp.sqrt(R_o**2 - d**2 * (2 - 2 * byy)) - R_o, phi_exact
+
+
+def generated_exact_source(kb: BodyKinematics) -> str:
+    """Text of generated_exact.py: the kinematics the exact dynamics are assembled from."""
+    q = (X_SYMBOLS[1], X_SYMBOLS[2], X_SYMBOLS[3], X_SYMBOLS[4])
+    pars = ("p", (R_o, d))
+    head = (
+        '"""Exact kinematics of the bifilar rig (station.model.derive.body_kinematics), no truncation.\n\n'
+        "GENERATED by station/model/derive.py (`python -m station.model.derive`); do not edit.\n"
+        "x = [R, sigma, tau, psi, theta, phi] [m, rad]; xd their rates; p = (R_o, d) [m].\n"
+        "Every function is generic in the number type (float64 or complex128 for complex-step derivatives).\n"
+        '"""\n'
+        "# GENERATED FILE - DO NOT EDIT. Regenerate with: python -m station.model.derive\n"
+        "from __future__ import annotations\n\nimport numba\nimport numpy as np\n\n"
+        f'SOURCE_HASH = "{source_hash()}"\n'
+        '"""SHA-256 of station/model/derive.py when this file was generated."""\n\n\n')
+    kin = _numba_source(
+        "exact_kinematics", [("x", X_SYMBOLS), ("xd", XD_SYMBOLS), pars],
+        [("O", kb.O), ("JO", kb.JO), ("dJO", kb.dJO), ("RIB", kb.R), ("Jw", kb.Jw), ("dJw", kb.dJw)],
+        "O (3), JO (3,6), dJO (3), RIB = R_IB (3,3), Jw (3,6), dJw (3) of BodyKinematics at the state (x, xd).")
+    dep = _numba_source(
+        "exact_dependent", [("q", q), pars], [("out", sp.Matrix(kb.dependent))],
+        "out (2) = (R [m], phi [rad]) of q = [sigma, tau, psi, theta] [rad]: the arm constraints solved exactly.")
+    return head + kin + "\n\n" + dep
+
+
 # --------------------------------------------------------------------------- code generation
 
 def source_hash() -> str:
@@ -408,22 +620,26 @@ def generated_source(base: LinearModel, arms: LinearModel | None) -> str:
         parts += [
             "\n\n",
             _function_code(
-                "arms_mass_stiffness", (*lin_args, arm_mass_ratio),
-                "M, K (4, 4) of eq. (3) with each arm a uniform slender rod of mass arm_mass_ratio * m.\n"
-                + _GEOMETRY_DOC + "\n    arm_mass_ratio : mass of one arm / aircraft mass m [-]\n    ",
+                "arms_mass_stiffness", (*lin_args, mk, mg),
+                "M, K (4, 4) of eq. (3) with the pendulum arms' dynamics: each arm pinned at its upper hinge.\n"
+                + _GEOMETRY_DOC + "\n    mk, mg : each arm's kinetic and gravitational mass ratio at its lower hinge [-]"
+                "\n        (station.model.exact.arm_ratios; a uniform rod of mass m_a: m_a / (3 m), m_a / (2 m))\n    ",
                 [("M", arms.mass), ("K", arms.stiffness)]),
         ]
     return "".join(parts)
 
 
 def main() -> int:
-    """Derive the base and arms models, write generated.py, print what was found."""
+    """Derive the base and arms models and the exact kinematics, write generated.py and
+    generated_exact.py, print what was found."""
     start = time.perf_counter()
     base = derive()
-    arms = derive(ARMS)
+    arms = derive(PINNED_ARMS)
+    kinematics = body_kinematics()
     elapsed = time.perf_counter() - start
     GENERATED_PATH.write_text(generated_source(base, arms))
-    print(f"derived in {elapsed:.1f} s; wrote {GENERATED_PATH}")
+    GENERATED_EXACT_PATH.write_text(generated_exact_source(kinematics))
+    print(f"derived in {elapsed:.1f} s; wrote {GENERATED_PATH} and {GENERATED_EXACT_PATH}")
     print(f"R   = {base.dependent['R']}\nphi = {base.dependent['phi']}")
     print(f"M = {base.mass.tolist()}\nK = {base.stiffness.tolist()}")
     print(f"M_arms - M = {(arms.mass - base.mass).applyfunc(sp.factor).tolist()}")

@@ -12,7 +12,7 @@ import numpy as np
 Scalar = float | complex
 """Arguments may be complex: the estimator takes complex-step derivatives through these."""
 
-SOURCE_HASH = "96adfa984d44427597f0a6f791ea04d885bf9038d9f978ee2c888e6ce7709c30"
+SOURCE_HASH = "2913724b35e5519e34512bdf0c48d899116fefa88af0b6601e9bca7e7339f46d"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'
@@ -80,27 +80,28 @@ def generalized_force_matrix(
 
 
 def arms_mass_stiffness(
-    R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Scalar, Iz_m: Scalar, Iyz_m: Scalar, g: Scalar, arm_mass_ratio: Scalar,
+    R_o: Scalar, d: Scalar, r: Scalar, e: Scalar, Iy_m: Scalar, Iz_m: Scalar, Iyz_m: Scalar, g: Scalar, mk: Scalar, mg: Scalar,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """M, K (4, 4) of eq. (3) with each arm a uniform slender rod of mass arm_mass_ratio * m.
+    """M, K (4, 4) of eq. (3) with the pendulum arms' dynamics: each arm pinned at its upper hinge.
 
     R_o : pendulum arm length [m];  d : half the distance between the arms [m]
     r : c.g. depth below the line P'Q' [m];  e : c.g. lateral offset from the XZ_I plane [m]
     Iy_m, Iz_m, Iyz_m : Iy_B/m, Iz_B/m, Iyz_B/m about the c.g. in F_B [m^2];  g : gravity [m/s^2]
     Real or complex (complex-step) scalars.
-    arm_mass_ratio : mass of one arm / aircraft mass m [-]
+    mk, mg : each arm's kinetic and gravitational mass ratio at its lower hinge [-]
+        (station.model.exact.arm_ratios; a uniform rod of mass m_a: m_a / (3 m), m_a / (2 m))
     """
-    dtype = np.result_type(np.float64, R_o, d, r, e, Iy_m, Iz_m, Iyz_m, g, arm_mass_ratio)
+    dtype = np.result_type(np.float64, R_o, d, r, e, Iy_m, Iz_m, Iyz_m, g, mk, mg)
     M = np.array([
-        [(1/3)*R_o**2*(2*arm_mass_ratio + 3), 0, -R_o*e, R_o*r],
-        [0, (1/3)*R_o**2*(2*arm_mass_ratio + 3), 0, 0],
-        [-R_o*e, 0, Iz_m + (2/3)*arm_mass_ratio*d**2 + e**2, -Iyz_m - e*r],
+        [R_o**2*(2*mk + 1), 0, -R_o*e, R_o*r],
+        [0, R_o**2*(2*mk + 1), 0, 0],
+        [-R_o*e, 0, Iz_m + 2*d**2*mk + e**2, -Iyz_m - e*r],
         [R_o*r, 0, -Iyz_m - e*r, Iy_m + r**2],
     ], dtype=dtype)
     K = np.array([
-        [R_o*g*(arm_mass_ratio + 1), 0, -e*g, 0],
-        [0, R_o*g*(arm_mass_ratio + 1), 0, 0],
-        [-e*g, 0, d**2*g*(arm_mass_ratio + 1)/R_o, 0],
+        [R_o*g*(2*mg + 1), 0, -e*g, 0],
+        [0, R_o*g*(2*mg + 1), 0, 0],
+        [-e*g, 0, d**2*g*(2*mg + 1)/R_o, 0],
         [0, 0, 0, g*r],
     ], dtype=dtype)
     return M, K

@@ -1,0 +1,362 @@
+"""The rig's exact dynamics and IMU outputs, from the derived kinematics, by Kane's form of eq. (1).
+
+The state is the estimator's, s = [sigma tau psi theta sigma' tau' psi' theta'] (the independent
+coordinates q and their rates). At every evaluation the dependent coordinates R, phi are the arm
+constraints' exact closed-form solution and their rates follow from A(x) x' = 0, so the arms keep
+their length exactly (no drift). With x = [R sigma tau psi theta phi], the generated kinematics
+(station.model.generated_exact, derived in station.model.derive.body_kinematics) give O's position,
+v_O = JO x', a_O = JO x'' + dJO, the rotation R_IB, omega_B = Jw x', alpha_B = Jw x'' + dJw; a body
+point rho (F_B, from O) then has
+
+    J_rho = JO - R_IB [rho x] Jw,      dJ_rho = dJO + R_IB (dJw x rho + omega x (omega x rho))
+
+Lagrange's equations with the arm constraints (eq. (1) with its multipliers), per unit aircraft
+mass, in Kane's form (the generalized inertia forces of each body):
+
+    M x'' + b = Q + A^T lambda,     A x'' + a = 0
+    M = J_G^T J_G + Jw^T I Jw + mk (J_P'^T J_P' + J_Q'^T J_Q')
+    b = J_G^T dJ_G + Jw^T (I dJw + omega x I omega) + mk (J_P'^T dJ_P' + J_Q'^T dJ_Q')
+        - g (J_G + mg (J_P' + J_Q'))^T e_z                               (gravity along +Z_I)
+    A_i = 2 (P'_i - P_i)^T J_P'_i,   a_i = 2 (|v_P'_i|^2 + (P'_i - P_i)^T dJ_P'_i)
+
+(tests/test_exact.py holds M and b equal to the Lagrangian's, station.model.derive.exact_equations).
+The generalized forces per unit mass are Q = J_G^T R_IB F_B + Jw^T M_B (virtual power of the damping
+of eq. (4) at the c.g., with the exact c.g. velocity and body rates in F_B, the same law as
+station.model.equations) plus a Coulomb friction in the lateral hinges on the tau coordinate,
+Q_tau = -R_o mu_l tanh(tau' / TAU_EPS). The KKT system is solved for x''. The IMU's specific force
+in F_B is R_IB^T (J_I x'' + dJ_I) - g R_IB^T e_z, its rates omega_B; in F_M, C_MB times them plus biases.
+
+Every function is compiled and generic in the number type: the simulator integrates it in real
+arithmetic, the estimator's `nonlinear-kinematics` variant differentiates it by complex step.
+
+Parameters p (EXACT_PARAMETERS): R_o, d [m], r, e [m], g [m/s^2], Ix..Iyz per unit aircraft mass
+[m^2], the arms' kinetic and gravitational mass ratios mk, mg [-] at each lower hinge (a pinned arm
+of mass m_a, c.g. c below the upper hinge and inertia I_P about it: mk = I_P / (m R_o^2),
+mg = m_a c / (m R_o); a uniform rod: mk = m_a / (3 m), mg = m_a / (2 m)), and the IMU position
+x_M, y_M, z_M from O in F_B [m].
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .equations import _law
+from .generated_exact import exact_dependent, exact_kinematics
+
+EXACT_PARAMETERS: tuple[str, ...] = ("R_o", "d", "r", "e", "g", "Ix_m", "Iy_m", "Iz_m", "Ixy_m", "Ixz_m", "Iyz_m",
+                                     "mk", "mg", "x_M", "y_M", "z_M")
+"""The order of the parameter vector p (see the module docstring)."""
+
+TAU_EPS = 1e-4
+"""[rad/s] the lateral hinges' Coulomb friction is -mu_l R_o tanh(tau' / TAU_EPS): a sign smoothed
+over a rate far below any swing's (the lateral sway moves tau at ~1e-3 rad/s and more)."""
+
+N_FORCING = 9
+"""Length of the forcing coefficient vector fc: the damping coefficients of eq. (4) in the order of
+station.model.equations.DAMPING (dX dY dN dM cX cY cN cM), then mu_l [m/s^2]."""
+
+
+def arm_ratios(m: float, R_o: float, arm_mass: float, arm_cg: float | None = None,
+               arm_inertia: float | None = None) -> tuple[float, float]:
+    """(mk, mg) [-] of two pinned arms of mass arm_mass [kg] each, c.g. arm_cg [m] below the upper
+    hinge (default R_o / 2) and inertia arm_inertia [kg m^2] about that c.g. perpendicular to the arm
+    (default that of a uniform rod, arm_mass R_o^2 / 12), for a suspended mass m [kg]."""
+    c = R_o / 2 if arm_cg is None else arm_cg
+    i_cg = arm_mass * R_o ** 2 / 12 if arm_inertia is None else arm_inertia
+    return (i_cg + arm_mass * c ** 2) / (m * R_o ** 2), arm_mass * c / (m * R_o)
+
+
+@numba.njit(cache=True)
+def _solve(Amat, bvec):
+    """Gaussian elimination with partial pivoting (on the real part): Amat x = bvec, in place."""
+    n = bvec.shape[0]
+    for k in range(n):
+        piv = k
+        big = abs(Amat[k, k].real)
+        for i in range(k + 1, n):
+            if abs(Amat[i, k].real) > big:
+                big = abs(Amat[i, k].real)
+                piv = i
+        if piv != k:
+            for j in range(n):
+                tmp = Amat[k, j]
+                Amat[k, j] = Amat[piv, j]
+                Amat[piv, j] = tmp
+            tmp = bvec[k]
+            bvec[k] = bvec[piv]
+            bvec[piv] = tmp
+        for i in range(k + 1, n):
+            f = Amat[i, k] / Amat[k, k]
+            for j in range(k, n):
+                Amat[i, j] -= f * Amat[k, j]
+            bvec[i] -= f * bvec[k]
+    for k in range(n - 1, -1, -1):
+        acc = bvec[k]
+        for j in range(k + 1, n):
+            acc -= Amat[k, j] * bvec[j]
+        bvec[k] = acc / Amat[k, k]
+    return bvec
+
+
+@numba.njit(cache=True)
+def _point(rho, R, JO, dJO, Jw, dJw, w, J, dJ):
+    """J (3,6) and dJ (3) of the body point rho (3, F_B from O): v = J x', a = J x'' + dJ, in F_I."""
+    dt = R.dtype
+    # R [rho x] Jw and R (dJw x rho + w x (w x rho))
+    c = np.empty((3, 6), dtype=dt)
+    for k in range(6):
+        c[0, k] = rho[1] * Jw[2, k] - rho[2] * Jw[1, k]
+        c[1, k] = rho[2] * Jw[0, k] - rho[0] * Jw[2, k]
+        c[2, k] = rho[0] * Jw[1, k] - rho[1] * Jw[0, k]
+    wr = np.empty(3, dtype=dt)
+    wr[0] = w[1] * rho[2] - w[2] * rho[1]
+    wr[1] = w[2] * rho[0] - w[0] * rho[2]
+    wr[2] = w[0] * rho[1] - w[1] * rho[0]
+    t = np.empty(3, dtype=dt)
+    t[0] = dJw[1] * rho[2] - dJw[2] * rho[1] + w[1] * wr[2] - w[2] * wr[1]
+    t[1] = dJw[2] * rho[0] - dJw[0] * rho[2] + w[2] * wr[0] - w[0] * wr[2]
+    t[2] = dJw[0] * rho[1] - dJw[1] * rho[0] + w[0] * wr[1] - w[1] * wr[0]
+    for i in range(3):
+        dJ[i] = dJO[i]
+        for j in range(3):
+            dJ[i] += R[i, j] * t[j]
+        for k in range(6):
+            acc = JO[i, k]
+            for j in range(3):
+                acc -= R[i, j] * c[j, k]
+            J[i, k] = acc
+
+
+@numba.njit(cache=True)
+def state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp):
+    """Fill x, xd (6) from the state s (8) (R, phi exact; R', phi' from A x' = 0), and the rotation,
+    rates and the points G, P', Q' there: Jacobians and bias accelerations in F_I, positions of P', Q'."""
+    dt = s.dtype
+    kp = np.empty(2, dtype=dt)
+    kp[0] = p[0]
+    kp[1] = p[1]
+    dep = np.empty(2, dtype=dt)
+    exact_dependent(s[:4], kp, dep)
+    x[0] = dep[0]
+    x[5] = dep[1]
+    for k in range(4):
+        x[1 + k] = s[k]
+        xd[1 + k] = s[4 + k]
+    xd[0] = 0.0
+    xd[5] = 0.0
+    O = np.empty(3, dtype=dt)
+    JO = np.empty((3, 6), dtype=dt)
+    dJO = np.empty(3, dtype=dt)
+    rho = np.zeros(3, dtype=dt)
+    for rep in range(2):
+        # pass 0: the Jacobians (independent of xd) give A; solve A x' = 0 for R', phi'; pass 1: biases
+        exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
+        for i in range(3):
+            w[i] = 0.0
+            for k in range(6):
+                w[i] += Jw[i, k] * xd[k]
+        rho[0] = 0.0
+        rho[1] = -p[1]
+        rho[2] = 0.0
+        _point(rho, R, JO, dJO, Jw, dJw, w, JP, dJP)
+        rho[1] = p[1]
+        _point(rho, R, JO, dJO, Jw, dJw, w, JQ, dJQ)
+        for i in range(3):
+            Pp[i] = O[i] - p[1] * R[i, 1]
+            Qp[i] = O[i] + p[1] * R[i, 1]
+        if rep == 0:
+            A2 = np.empty((2, 2), dtype=dt)
+            rhs = np.zeros(2, dtype=dt)
+            for n in range(2):
+                J = JP if n == 0 else JQ
+                arm = np.empty(3, dtype=dt)
+                for i in range(3):
+                    arm[i] = (Pp[i] if n == 0 else Qp[i])
+                arm[1] += p[1] if n == 0 else -p[1]      # minus the upper hinge (0, -d, 0) or (0, d, 0)
+                for col, k in ((0, 0), (1, 5)):
+                    acc = arm[0] * J[0, k]
+                    for i in range(1, 3):
+                        acc += arm[i] * J[i, k]
+                    A2[n, col] = acc
+                for k in range(1, 5):
+                    acc = arm[0] * J[0, k]
+                    for i in range(1, 3):
+                        acc += arm[i] * J[i, k]
+                    rhs[n] -= acc * xd[k]
+            _solve(A2, rhs)
+            xd[0] = rhs[0]
+            xd[5] = rhs[1]
+    rho[0] = 0.0
+    rho[1] = p[3]
+    rho[2] = p[2]
+    _point(rho, R, JO, dJO, Jw, dJw, w, JG, dJG)
+
+
+@numba.njit(cache=True)
+def _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp):
+    """The exact accelerations xdd (6) at the state s (8), from the kinematics (state_kinematics)."""
+    dt = s.dtype
+    state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+    g = p[4]
+    mk = p[11]
+    mg = p[12]
+    I = np.empty((3, 3), dtype=dt)
+    I[0, 0] = p[5]
+    I[1, 1] = p[6]
+    I[2, 2] = p[7]
+    I[0, 1] = I[1, 0] = -p[8]
+    I[0, 2] = I[2, 0] = -p[9]
+    I[1, 2] = I[2, 1] = -p[10]
+    Iw = np.zeros(3, dtype=dt)
+    Ia = np.zeros(3, dtype=dt)
+    for i in range(3):
+        for j in range(3):
+            Iw[i] += I[i, j] * w[j]
+            Ia[i] += I[i, j] * dJw[j]
+    gyro = np.empty(3, dtype=dt)   # I dJw + w x I w
+    gyro[0] = Ia[0] + w[1] * Iw[2] - w[2] * Iw[1]
+    gyro[1] = Ia[1] + w[2] * Iw[0] - w[0] * Iw[2]
+    gyro[2] = Ia[2] + w[0] * Iw[1] - w[1] * Iw[0]
+    # damping of eq. (4) at the c.g., body axes
+    vB = np.zeros(3, dtype=dt)
+    for i in range(3):
+        for j in range(3):
+            for k in range(6):
+                vB[i] += R[j, i] * JG[j, k] * xd[k]
+    fx = _law(vB[0], fc[0], fc[4])
+    fy = _law(vB[1], fc[1], fc[5])
+    fn = _law(w[2], fc[2], fc[6])
+    fm = _law(w[1], fc[3], fc[7])
+    FI = np.empty(3, dtype=dt)
+    for i in range(3):
+        FI[i] = R[i, 0] * fx + R[i, 1] * fy
+    K = np.zeros((8, 8), dtype=dt)
+    rhs = np.zeros(8, dtype=dt)
+    for a_ in range(6):
+        for c in range(6):
+            acc = 0.0 * g
+            for i in range(3):
+                acc += JG[i, a_] * JG[i, c] + mk * (JP[i, a_] * JP[i, c] + JQ[i, a_] * JQ[i, c])
+                for j in range(3):
+                    acc += Jw[i, a_] * I[i, j] * Jw[j, c]
+            K[a_, c] = acc
+        bias = 0.0 * g
+        for i in range(3):
+            bias += JG[i, a_] * dJG[i] + Jw[i, a_] * gyro[i] + mk * (JP[i, a_] * dJP[i] + JQ[i, a_] * dJQ[i])
+        bias -= g * (JG[2, a_] + mg * (JP[2, a_] + JQ[2, a_]))
+        Q = Jw[1, a_] * fm + Jw[2, a_] * fn
+        for i in range(3):
+            Q += JG[i, a_] * FI[i]
+        rhs[a_] = Q - bias
+    rhs[2] -= p[0] * fc[8] * np.tanh(xd[2] / TAU_EPS)
+    # constraints
+    for n in range(2):
+        J = JP if n == 0 else JQ
+        dJ = dJP if n == 0 else dJQ
+        arm = np.empty(3, dtype=dt)
+        for i in range(3):
+            arm[i] = (Pp[i] if n == 0 else Qp[i])
+        arm[1] += p[1] if n == 0 else -p[1]
+        v2 = 0.0 * g
+        ad = 0.0 * g
+        for i in range(3):
+            vi = 0.0 * g
+            for k in range(6):
+                vi += J[i, k] * xd[k]
+            v2 += vi * vi
+            ad += arm[i] * dJ[i]
+        for k in range(6):
+            acc = 0.0 * g
+            for i in range(3):
+                acc += 2.0 * arm[i] * J[i, k]
+            K[6 + n, k] = acc
+            K[k, 6 + n] = acc
+        rhs[6 + n] = -2.0 * (v2 + ad)
+    _solve(K, rhs)
+    for k in range(6):
+        xdd[k] = rhs[k]
+    return K
+
+
+@numba.njit(cache=True)
+def _work(dt):
+    return (np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty((3, 3), dtype=dt),
+            np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
+            np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
+            np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt))
+
+
+@numba.njit(cache=True)
+def accelerations(s, p, fc, xdd):
+    """The exact accelerations xdd (6) [x''] of the state s (8) (q'' = xdd[1:5]); fills xdd."""
+    x, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(s.dtype)
+    _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+
+
+@numba.njit(cache=True)
+def rhs(s, p, fc):
+    """ds/dt (8) of the state s (8): [q', q''] with the exact q''."""
+    xdd = np.empty(6, dtype=s.dtype)
+    accelerations(s, p, fc, xdd)
+    out = np.empty(8, dtype=s.dtype)
+    for k in range(4):
+        out[k] = s[4 + k]
+        out[4 + k] = xdd[1 + k]
+    return out
+
+
+@numba.njit(cache=True)
+def imu_outputs(s, p, fc, c_mb, bias, y):
+    """The six IMU outputs y (6) in F_M of the state s (8): rates C_MB omega_B, specific forces
+    C_MB (R_IB^T (J_I x'' + dJ_I) - g R_IB^T e_z), plus bias (6); fills y."""
+    dt = s.dtype
+    x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
+    _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+    # the IMU point: recompute its Jacobian from O's (reuse the P' slots)
+    kp = np.empty(2, dtype=dt)
+    kp[0] = p[0]
+    kp[1] = p[1]
+    O = np.empty(3, dtype=dt)
+    JO = np.empty((3, 6), dtype=dt)
+    dJO = np.empty(3, dtype=dt)
+    exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
+    rho = np.empty(3, dtype=dt)
+    rho[0] = p[13]
+    rho[1] = p[14]
+    rho[2] = p[15]
+    JI = np.empty((3, 6), dtype=dt)
+    dJI = np.empty(3, dtype=dt)
+    _point(rho, R, JO, dJO, Jw, dJw, w, JI, dJI)
+    aI = np.empty(3, dtype=dt)
+    for i in range(3):
+        acc = dJI[i]
+        for k in range(6):
+            acc += JI[i, k] * xdd[k]
+        aI[i] = acc
+    aI[2] -= p[4]
+    fb = np.zeros(3, dtype=dt)
+    for i in range(3):
+        for j in range(3):
+            fb[i] += R[j, i] * aI[j]
+    for i in range(3):
+        acc_w = bias[i]
+        acc_f = bias[3 + i]
+        for j in range(3):
+            acc_w += c_mb[i, j] * w[j]
+            acc_f += c_mb[i, j] * fb[j]
+        y[i] = acc_w
+        y[3 + i] = acc_f
+
+
+@numba.njit(cache=True)
+def observe_states(states, p, fc, c_mb, bias):
+    """IMU outputs (N, 6) in F_M for states (N, 8)."""
+    n = states.shape[0]
+    y = np.empty((n, 6), dtype=states.dtype)
+    for i in range(n):
+        imu_outputs(states[i], p, fc, c_mb, bias, y[i])
+    return y
+
+
+__all__ = ["EXACT_PARAMETERS", "N_FORCING", "TAU_EPS", "accelerations", "arm_ratios", "imu_outputs",
+           "observe_states", "rhs", "state_kinematics"]
