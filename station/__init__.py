@@ -2,3 +2,7 @@
 from __future__ import annotations
 
 __version__ = "0.1.0"
+
+from ._cache import configure as _configure_cache
+
+_configure_cache()

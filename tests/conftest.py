@@ -1,7 +1,9 @@
-"""Shared fixtures: the Beaver rig and truth, simulated swings (cached per session)."""
+"""Shared fixtures: the Beaver rig and truth, simulated swings (cached per session), the real data."""
 from __future__ import annotations
 
 import functools
+import os
+from pathlib import Path
 
 import pytest
 
@@ -10,6 +12,9 @@ import station.live  # noqa: F401 - registers the station's simulator as the sim
 from station.io.presets import load_preset
 from station.io.presets import preset_truth
 from station.simulation import simulate
+
+REPO = Path(__file__).resolve().parents[1]
+REALDATA_ENV = "STATION_REALDATA"
 
 
 @functools.lru_cache(maxsize=64)
@@ -23,3 +28,21 @@ def beaver():
     """(rig, truth, series) of the built-in Beaver swing, seed 0."""
     rig, series = beaver_swing(0)
     return rig, preset_truth("beaver"), series
+
+
+def realdata_dir() -> Path:
+    """Where the Crazyflie bifilar logs live: the directory named by $STATION_REALDATA, else
+    ../shared/realdata/crazyflie-bifilar beside the repository (the data are not in the repository)."""
+    env = os.environ.get(REALDATA_ENV)
+    return Path(env) if env else REPO.parent / "shared/realdata/crazyflie-bifilar"
+
+
+@pytest.fixture(scope="session")
+def realdata() -> Path:
+    """The real-data directory (see realdata_dir); the test is skipped, saying how to provide the
+    data, when it is absent."""
+    path = realdata_dir()
+    if not (path / "BaseModel").is_dir():
+        pytest.skip(f"real data not found at {path}: put shared/realdata/crazyflie-bifilar beside the "
+                    f"repository, or set {REALDATA_ENV} to that directory")
+    return path

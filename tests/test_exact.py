@@ -49,7 +49,7 @@ def test_kane_assembly_equals_the_lagrangian(lagrangian, amplitude):
     with massive arms, products of inertia and an offset c.g., far from rest."""
     rng = np.random.default_rng(int(amplitude * 1e4))
     s = rng.normal(size=8) * amplitude
-    fc = np.zeros(exact.N_FORCING)
+    fc = exact.forcing_vector()
     xdd = np.empty(6)
     exact.accelerations(s, P_BEAVER, fc, xdd)
     x, xd = kinematics(s, P_BEAVER)
@@ -74,7 +74,7 @@ def test_small_amplitude_is_eq3_with_the_damping_of_eq4():
     values = dict(truth_parameters(rig, preset_truth("beaver")).values(), R_l=rig.pendulum_length)
     sy = LinearModel().system(batch(values), rig)
     p = exact_parameters(rig, values)
-    fc = np.array([values[n] for n in DAMPING] + [0.0])
+    fc = exact.forcing_vector([values[n] for n in DAMPING])
     rng = np.random.default_rng(0)
     for _ in range(5):
         s = rng.normal(size=8) * 1e-6
@@ -93,7 +93,7 @@ def test_the_integration_is_far_below_the_resolution():
     values = truth_parameters(rig, preset_truth("beaver")).values()
     t, states, y = exact_motion(rig, values, 30.0)
     p = exact_parameters(rig, values)
-    fc = np.array([values[n] for n in DAMPING] + [0.0])
+    fc = exact.forcing_vector([values[n] for n in DAMPING])
     ref = scipy.integrate.solve_ivp(lambda _t, s: exact.rhs(s, p, fc), (0.0, 30.0), states[t == 0][0],
                                     method="DOP853", rtol=1e-12, atol=1e-15, t_eval=t[t >= 0])
     from station.simulation.exact import _c_mb

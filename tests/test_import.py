@@ -12,13 +12,18 @@ from station.errors import DataError
 from station.io.importers import G0, import_csv, parse_map
 from station.io.presets import load_preset
 
-CRAZYFLIE = Path("/work/shared/realdata/crazyflie-bifilar/BaseModel/BaseModel_Izz_Log-1.csv")
 GYRO_MAP = {"p": ("wx", None), "q": ("wy", None), "r": ("wz", None)}
 
 
 @pytest.fixture
 def rig():
     return load_preset("beaver")  # filter_delay 0.05 s
+
+
+@pytest.fixture
+def crazyflie(realdata) -> Path:
+    """The first Crazyflie Izz log (skipped, saying where to put the data, when it is absent)."""
+    return realdata / "BaseModel" / "BaseModel_Izz_Log-1.csv"
 
 
 def lines(n: int = 300, dt: float = 0.01) -> list[str]:
@@ -47,10 +52,9 @@ def data_error(path: Path, rig, maps=None) -> str:
 
 # --- the real Crazyflie log -------------------------------------------------------------------
 
-@pytest.mark.skipif(not CRAZYFLIE.exists(), reason=f"real data not present: {CRAZYFLIE}")
-def test_crazyflie_log(rig):
-    series = import_csv(CRAZYFLIE, rig, GYRO_MAP)
-    with open(CRAZYFLIE, newline="") as f:
+def test_crazyflie_log(rig, crazyflie):
+    series = import_csv(crazyflie, rig, GYRO_MAP)
+    with open(crazyflie, newline="") as f:
         rows = list(csv.DictReader(f))
     samples = rows[:631]
     assert len(series) == 631
@@ -67,16 +71,14 @@ def test_crazyflie_log(rig):
     assert series.meta["columns"] == {"t": "t", "p": "wx", "q": "wy", "r": "wz"}
 
 
-@pytest.mark.skipif(not CRAZYFLIE.exists(), reason=f"real data not present: {CRAZYFLIE}")
-def test_crazyflie_map_from_cli_syntax(rig):
+def test_crazyflie_map_from_cli_syntax(rig, crazyflie):
     maps = dict(parse_map(s) for s in ("p=wx", "q=wy", "r=wz"))
     assert maps == GYRO_MAP
-    assert len(import_csv(CRAZYFLIE, rig, maps)) == 631
+    assert len(import_csv(crazyflie, rig, maps)) == 631
 
 
-@pytest.mark.skipif(not CRAZYFLIE.exists(), reason=f"real data not present: {CRAZYFLIE}")
-def test_crazyflie_log_without_map_has_no_channels(rig):
-    message = data_error(CRAZYFLIE, rig)
+def test_crazyflie_log_without_map_has_no_channels(rig, crazyflie):
+    message = data_error(crazyflie, rig)
     assert "no channel columns" in message and "wx" in message and "--map p=COL" in message
 
 

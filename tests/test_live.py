@@ -2,8 +2,11 @@
 replay reproduces the fits bit for bit; fit_to_json's derived angles; list; the status line."""
 from __future__ import annotations
 
+import errno
 import io
+import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -12,6 +15,7 @@ from click.testing import CliRunner
 from station.estimation import derived
 from station.io import results as results_io
 from station.cli import cli as standalone_cli
+from station.errors import RecordingError
 from station.live.session import StatusLine, run_replay
 from station.io.recording import read_recording
 from station.io.presets import load_preset
@@ -127,12 +131,75 @@ def test_fit_to_json_derives_the_imu_angles_in_degrees(recorded):
     assert fit["residual_rms"]["q"] > 0
 
 
-def test_write_fits_is_atomic_and_leaves_no_temporary(tmp_path):
+class _DiskFullMidway:
+    """A file whose write stores the first half of the text, then fails as a full disk does."""
+
+    def __init__(self, f, on_failure):
+        self.f, self.on_failure = f, on_failure
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()
+
+    def write(self, text: str) -> int:
+        self.f.write(text[: len(text) // 2])
+        self.f.flush()
+        self.on_failure()
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def flush(self) -> None:
+        self.f.flush()
+
+    def fileno(self) -> int:
+        return self.f.fileno()
+
+
+@pytest.mark.parametrize("stage", ["write", "fsync", "replace"])
+def test_write_fits_is_atomic(tmp_path, monkeypatch, stage):
+    """A rewrite that fails part way (the disk full half-way through the text, fsync failing, the
+    rename failing) leaves the previous file whole and readable and no temporary beside it, and says
+    so in one RecordingError line; the next rewrite then succeeds and replaces the file whole."""
     path = tmp_path / "x.mcap.fits.json"
-    results_io.write_fits(path, [{"swing": 0}])
-    results_io.write_fits(path, [{"swing": 0}, {"swing": 1}])
-    assert results_io.read_fits(path) == [{"swing": 0}, {"swing": 1}]
-    assert [p.name for p in tmp_path.iterdir()] == ["x.mcap.fits.json"]
+    old = [{"swing": 0, "status": "fitted"}]
+    new = [{"swing": k, "status": "fitted", "note": "x" * 200} for k in range(20)]
+    results_io.write_fits(path, old)
+    before = path.read_bytes()
+    seen: list = []  # what the directory held when the failure struck: {name: size [bytes]}
+    real_fdopen = os.fdopen
+
+    def snapshot():
+        seen.append({p.name: p.stat().st_size for p in tmp_path.iterdir()})
+
+    def fail(*args, **kwargs):
+        snapshot()
+        raise OSError(errno.EIO, os.strerror(errno.EIO))
+
+    if stage == "write":
+        monkeypatch.setattr(os, "fdopen", lambda fd, *a, **k: _DiskFullMidway(real_fdopen(fd, *a, **k), snapshot))
+    else:
+        monkeypatch.setattr(os, stage, fail)
+    with pytest.raises(RecordingError) as info:
+        results_io.write_fits(path, new)
+    monkeypatch.undo()
+
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: cannot write fit results: ")
+    assert os.strerror(errno.ENOSPC if stage == "write" else errno.EIO) in message
+    # the failure struck with a temporary beside the file (half the new text, for a full disk)
+    assert len(seen) == 1
+    temps = {name: size for name, size in seen[0].items() if name != path.name}
+    assert len(temps) == 1 and next(iter(temps)).endswith(".tmp"), seen
+    if stage == "write":
+        assert 0 < next(iter(temps.values())) < len(json.dumps(new, indent=1))
+    assert path.read_bytes() == before and results_io.read_fits(path) == old
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+
+    results_io.write_fits(path, new)
+    assert results_io.read_fits(path) == new
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
 
 
 class _Tty(io.StringIO):

@@ -6,16 +6,17 @@ configuration documented there; Iz_B must lie within 5 % of the value upstream f
 period-based estimate I = m g (D T)^2 / (16 pi^2 l).
 
 The data live outside the repository: ../shared/realdata/crazyflie-bifilar beside the clone, or the
-directory named by the environment variable STATION_REALDATA.
+directory named by the environment variable STATION_REALDATA (conftest.realdata_dir; the tests skip,
+saying so, when neither is there).
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import realdata_dir
 from station.estimation import fit
 from station.io.importers import import_csv, parse_map
 from station.constants import G0
@@ -26,9 +27,8 @@ from station.rig import Rig
 from station.series import ImuSeries
 from station.estimation.start import start_parameters
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = Path(os.environ.get("STATION_REALDATA", REPO.parent / "shared/realdata/crazyflie-bifilar"))
-RIGS = REPO / "docs/realdata"
+DATA = realdata_dir()  # also read by tests/test_golden.py
+RIGS = Path(__file__).resolve().parents[1] / "docs/realdata"
 MAPS = dict(parse_map(spec) for spec in ("p=wx", "q=wy", "r=wz"))
 
 # upstream's results [kg m^2] (upstream-inertia-estimates.txt); the rig's yaw axis is the drone's z or y
@@ -39,14 +39,6 @@ YAW_AXIS = {"Izz": ("r", "rho_z_M"), "Iyy": ("q", "rho_y_M")}
 # defaults (e = Iyz_B = 0, as upstream's formula assumes); same as the CLI's --fix options
 FIXED = ("r", "e", "Iy_B", "Iyz_B", "dX", "dM", "sigma_0", "sigma_dot_0", "theta_0", "theta_dot_0")
 RUNS = [(axis, k) for axis in ("Izz", "Iyy") for k in (1, 2, 3, 4)]
-
-
-@pytest.fixture(scope="module")
-def data_dir() -> Path:
-    if not (DATA / "BaseModel").is_dir():
-        pytest.skip(f"real data not found at {DATA}: put shared/realdata/crazyflie-bifilar beside the "
-                    "repository, or set STATION_REALDATA to that directory")
-    return DATA
 
 
 def yaw_fit(series: ImuSeries, rig: Rig, axis: str):
@@ -72,9 +64,9 @@ def period_inertia(series: ImuSeries, rig: Rig, channel: str) -> float:
 
 
 @pytest.mark.parametrize("axis,run", RUNS, ids=[f"{a}-{k}" for a, k in RUNS])
-def test_crazyflie_yaw_inertia(data_dir, axis, run):
+def test_crazyflie_yaw_inertia(realdata, axis, run):
     rig = load_rig(RIGS / f"crazyflie-{axis.lower()}.toml")
-    series = import_csv(data_dir / "BaseModel" / f"BaseModel_{axis}_Log-{run}.csv", rig, MAPS)
+    series = import_csv(realdata / "BaseModel" / f"BaseModel_{axis}_Log-{run}.csv", rig, MAPS)
     assert series.present == ("p", "q", "r")
 
     result = yaw_fit(series, rig, axis)
@@ -84,6 +76,6 @@ def test_crazyflie_yaw_inertia(data_dir, axis, run):
     assert abs(iz / UPSTREAM[axis] - 1.0) < 0.05, f"Iz_B {iz:.4g} kg m^2, upstream {UPSTREAM[axis]:.4g}"
     assert abs(iz / period_inertia(series, rig, YAW_AXIS[axis][0]) - 1.0) < 0.01
     # gyro only: the estimator names the parameters that only the accelerometers could see
-    unseen = next(w for w in result.warnings if w.startswith("parameters that do not affect"))
-    for name in ("x_M", "z_M", "R_l"):
-        assert name in unseen
+    assert {"x_M", "z_M", "R_l"} <= set(result.identifiability.unaffected)
+    for name in result.identifiability.unaffected:
+        assert result.params[name].status == "excluded"

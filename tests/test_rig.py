@@ -230,7 +230,7 @@ def test_array_element_not_a_number():
 def test_unknown_key_typo():
     message = rig_error(replace("pendulum_length", "pendulum_lenght"), "beaver.toml")
     assert message == ("beaver.toml: unknown key [rig] pendulum_lenght "
-                       "(expected one of: pendulum_length, half_separation, arm_mass)")
+                       "(expected one of: pendulum_length, half_separation, arm_mass, arm_cg, arm_inertia)")
 
 
 def test_unknown_table():

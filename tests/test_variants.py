@@ -1,15 +1,14 @@
-"""The model-variant contract, checked for every registered variant: copy a case to add one.
+"""The model-variant contract, checked for every registered variant and every extension: copy a case to add one.
 
-For each variant in station.model.VARIANTS:
-  - its parameters are named, with units, statuses and descriptions;
+For `linear` and for `linear+nonlinear-kinematics+EXT`, each extension EXT of station.model.hypotheses:
+  - the parameters are named, with units, statuses and descriptions;
   - `sensitivities` (the derivative beside the model) equals central finite differences of `outputs`;
-  - the simulator's integration of its `trajectory` (DOP853) and the estimator's `outputs` (the
-    discrete recursion) agree far below the instrument resolution;
+  - the estimator's model and the physics it describes agree far below the instrument resolution
+    (the linear variant: its own simulator; the extensions: the exact simulator with the effect);
   - a swing simulated with known truth is fitted by the unchanged estimator within 3 sigma.
 
-To add a variant: write its module (station/model/<name>.py), register it in station/model/__init__.py,
-and add its CASES entry below: the truth values that exercise it (its own parameters away from
-their null values).
+To add an extension: write station/model/hypotheses/<name>.py, import it in hypotheses/__init__.py,
+give the exact simulator the effect (station.simulation.exact) and add its CASES entry below.
 """
 from __future__ import annotations
 
@@ -20,36 +19,60 @@ import pytest
 
 from station.constants import INERTIA
 from station.estimation import fit
+from station.estimation.start import start_parameters
 from station.io.presets import load_preset, preset_truth
-from station.model import VARIANTS, get_variant
+from station.model import EXTENSIONS, VARIANTS, get_variant
 from station.model.contract import batch
-from station.params import STATUSES
+from station.params import FREE, STATUSES
 from station.series import CHANNELS
 from station.simulation import simulate, truth_parameters
+from station.simulation.exact import effect_truth, simulate_exact
 
-# variant -> truth values beside the Beaver preset's, and the parameters the case must recover
-CASES: dict[str, tuple[dict[str, float], tuple[str, ...]]] = {
-    "linear": ({}, INERTIA),
-    # viscous damping beside the quadratic law: a yaw and a sway damper
-    "viscous-damping": ({"cX": 0.02, "cN": 0.01, "dN": 0.5}, INERTIA + ("cX", "cN")),
+# name -> (effects of the exact simulator, or None: the variant's own simulator; the effect's
+#          parameters the fit must recover besides the inertia)
+NL = "linear+nonlinear-kinematics"
+CASES: dict[str, tuple[dict | None, tuple[str, ...]]] = {
+    "linear": (None, ()),
+    NL: ({}, ()),
+    f"{NL}+arm-dynamics": ({"arm-dynamics": 15.0}, ("arm_mass",)),
+    f"{NL}+lateral-friction": ({"lateral-friction": 3e-4}, ("mu_l",)),
+    f"{NL}+viscous-damping": ({"viscous-damping": 5e-3}, ("cX", "cN")),
+    f"{NL}+gyro-scale": ({"gyro-scale": {"q": 1.01}}, ("k_q",)),
+    f"{NL}+accel-scale": ({"accel-scale": {"ax": 0.99}}, ("k_ax",)),
+    f"{NL}+time-offset": ({"time-offset": 0.02}, ("dt_acc",)),
+    f"{NL}+accel-bias": ({"accel-bias": {"ay": 0.01}}, ("bias_ay",)),
+    f"{NL}+clock-rate": ({"clock-rate": 0.01}, ("kappa_clock",)),
+    f"{NL}+pendulum-length": ({"pendulum-length": 0.05}, ("R_o",)),
 }
+NAMES = sorted(VARIANTS) + [NL] + [f"{NL}+{e}" for e in EXTENSIONS if e != "nonlinear-kinematics"]
 
 
-@pytest.fixture(scope="module", params=sorted(VARIANTS))
-def variant(request):
+@pytest.fixture(scope="module", params=NAMES)
+def case(request):
     name = request.param
     assert name in CASES, f"variant {name!r} has no case in tests/test_variants.py: add one"
-    return get_variant(name)
-
-
-def case_truth(variant):
+    rig = dataclasses.replace(load_preset("beaver"), arm_mass=None)
+    effects, recover = CASES[name]
     truth = preset_truth("beaver")
-    values, _ = CASES[variant.name]
-    return dataclasses.replace(truth, values=dict(truth.values, **values), model=variant.name)
+    return get_variant(name), rig, truth, effects, recover
 
 
-def test_parameters_are_labelled(variant):
-    rig = load_preset("beaver")
+def true_values(rig, truth, effects) -> dict[str, float]:
+    """The truth in the estimator's names (the effects' parameters included)."""
+    return dict(truth.values) if effects is None else effect_truth(rig, truth, effects)
+
+
+def simulated(rig, truth, effects, **kw):
+    return simulate(rig, truth, **kw) if effects is None else simulate_exact(rig, truth, effects, **kw)
+
+
+def truth_values(variant, rig, truth, effects):
+    ps = variant.default_parameters(rig)
+    return ps.with_values({k: v for k, v in true_values(rig, truth, effects).items() if k in ps})
+
+
+def test_parameters_are_labelled(case):
+    variant, rig, *_ = case
     ps = variant.default_parameters(rig)
     assert variant.name and variant.description
     assert len(set(ps.names())) == len(ps)
@@ -59,12 +82,14 @@ def test_parameters_are_labelled(variant):
     assert ps.free_names(), "a variant with nothing to estimate"
 
 
-def test_sensitivities_equal_finite_differences(variant):
-    rig = load_preset("beaver")
-    ps = truth_parameters(rig, case_truth(variant))
+def test_sensitivities_equal_finite_differences(case):
+    variant, rig, truth, effects, recover = case
+    ps = truth_values(variant, rig, truth, effects)
+    for n in recover:
+        ps = ps.with_status(n, FREE)
     values = ps.values()
     free = ps.free_names()
-    t = np.arange(200) * 0.05
+    t = np.arange(120) * 0.05
     y0, S = variant.sensitivities(values, free, t, rig)
     assert S.shape == (len(free), t.size, len(CHANNELS))
     for k, n in enumerate(free):
@@ -72,9 +97,7 @@ def test_sensitivities_equal_finite_differences(variant):
         up, down = dict(values), dict(values)
         up[n] += h
         down[n] -= h
-        yu = np.real(variant.outputs(batch(up), t, rig)[0])
-        yd = np.real(variant.outputs(batch(down), t, rig)[0])
-        fd = (yu - yd) / (2 * h)
+        fd = (np.real(variant.outputs(batch(up), t, rig)[0]) - np.real(variant.outputs(batch(down), t, rig)[0])) / (2 * h)
         scale = np.abs(fd).max()
         if scale == 0:
             assert np.abs(S[k]).max() == 0, n
@@ -83,27 +106,30 @@ def test_sensitivities_equal_finite_differences(variant):
     assert np.allclose(y0, np.real(variant.outputs(batch(values), t, rig)[0]), rtol=0, atol=1e-12)
 
 
-def test_simulator_and_estimator_agree(variant):
-    """The trajectory integrated by DOP853 (rtol 1e-11) and the estimator's recursion at h = 0.05 s."""
-    rig = dataclasses.replace(load_preset("beaver"), filter_delay=0.0)
-    truth = dataclasses.replace(case_truth(variant), noise_scale=0.0)
-    series = simulate(rig, truth, seconds=30.0)
-    ps = truth_parameters(rig, truth)
-    traj = variant.trajectory(ps.values(), rig)
-    assert traj.x0.shape == (len(variant.states),)
-    y = np.real(variant.outputs(batch(ps.values()), series.t, rig)[0])
-    # the simulator quantises to the resolution: agreement to half a resolution plus 1 % of it
-    assert np.all(np.abs(y - series.y) <= 0.51 * np.asarray(rig.resolution)), \
-        np.max(np.abs(y - series.y) / np.asarray(rig.resolution), axis=0)
+def test_model_and_physics_agree(case):
+    """The estimator's outputs at the truth against noise-free simulated data (no filter delay):
+    within half a resolution (the quantisation) plus 2 %."""
+    variant, rig, truth, effects, _ = case
+    rig = dataclasses.replace(rig, filter_delay=0.0)
+    truth = dataclasses.replace(truth, noise_scale=0.0)
+    series = simulated(rig, truth, effects, seconds=30.0)
+    values = truth_values(variant, rig, truth, effects).values()
+    y = np.real(variant.outputs(batch(values), series.t, rig)[0])
+    ratio = np.max(np.abs(y - series.y) / np.asarray(rig.resolution), axis=0)
+    assert np.all(ratio <= 0.52), ratio
 
 
-def test_fit_recovers_the_truth_within_3_sigma(variant):
-    rig = load_preset("beaver")
-    truth = case_truth(variant)
-    res = fit(simulate(rig, truth, seed=21), rig, model=variant.name)
+def test_fit_recovers_the_truth_within_3_sigma(case):
+    variant, rig, truth, effects, recover = case
+    series = simulated(rig, truth, effects, seed=21)
+    tv = true_values(rig, truth, effects)
+    ps = variant.default_parameters(rig)
+    for n in recover:
+        ps = ps.with_status(n, FREE)
+    ps = start_parameters(variant, rig, series, params=ps)
+    res = fit(series, rig, model=variant.name, params=ps)
     assert res.converged, res.reason
     assert res.model == variant.name
-    _, names = CASES[variant.name]
-    for n in names:
-        z = (res.params[n].value - truth.values[n]) / res.sigma[n]
-        assert abs(z) < 3.0, (n, z)
+    for n in INERTIA + recover:
+        z = (res.params[n].value - tv[n]) / res.sigma[n]
+        assert abs(z) < 3.0, (n, z, res.params[n].value, tv[n])

@@ -5,6 +5,7 @@ import socket
 
 import numpy as np
 import pytest
+import rerun as rr
 
 from station.estimation.result import FitResult, Iteration, LabelledMatrix
 from station.params import FIXED, Parameter, ParameterSet
@@ -12,8 +13,6 @@ from station.series import CHANNELS, ImuSeries
 from rrd import read_rrd, read_scalars
 from station.io.presets import load_preset
 from station.viz import CONVERGENCE_PARAMS, Viz, VizError, open_sink
-
-rr = pytest.importorskip("rerun")
 
 N = 50
 INERTIA = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")

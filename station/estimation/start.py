@@ -144,7 +144,7 @@ def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, r
                   if f"bias_{c}" in params and params[f"bias_{c}"].status == FREE]
     # at rest and without damping the outputs are linear in the initial state and the biases:
     # the sensitivities are the least-squares columns
-    y0, S = model.sensitivities(vals, names + bias_names, series.t, rig, grid)
+    y0, S = model.start_model().sensitivities(vals, names + bias_names, series.t, rig, grid)
     cols = [S[i].copy() for i in range(len(names) + len(bias_names))]
     w = 1.0 / np.asarray(rig.resolution)
     mask = np.isfinite(series.y)

@@ -38,6 +38,16 @@ class Selection:
     note: str | None = None
 
 
+def default_model(rig: Rig) -> str:
+    """The model `station fit` uses unless told otherwise: the exact nonlinear kinematics (an
+    ordinary push already biases the linear model by many sigma), and the pendulum arms' dynamics
+    when the rig file gives their mass. `linear` is the paper's base model."""
+    name = "linear+nonlinear-kinematics"
+    if rig.arm_mass:
+        name += "+arm-dynamics"
+    return name
+
+
 def select(series: ImuSeries, t_from: float | None = None, t_to: float | None = None,
            swing: int | None = None, marks: Iterable[float] = (), where: str = "the record") -> Selection:
     """The samples to fit: the K-th detected swing (`swing`), a window [t_from, t_to] [s], or both
@@ -77,7 +87,7 @@ def with_overrides(ps: ParameterSet, free: Sequence[str] = (), fix: Sequence[str
     return ps
 
 
-def fit_swing(series: ImuSeries, rig: Rig, *, model: str = "linear", free: Sequence[str] = (),
+def fit_swing(series: ImuSeries, rig: Rig, *, model: str | None = None, free: Sequence[str] = (),
               fix: Sequence[str] = (), fix_reason: str = "fixed on the command line",
               t_from: float | None = None, t_to: float | None = None, swing: int | None = None,
               marks: Iterable[float] = (), where: str = "the record", options: FitOptions | None = None,
@@ -85,10 +95,12 @@ def fit_swing(series: ImuSeries, rig: Rig, *, model: str = "linear", free: Seque
               on_selected: Callable[[Selection], None] | None = None) -> tuple[Selection, FitResult]:
     """Select (see `select`), apply status overrides, start and fit one swing.
 
-    model : a registered variant;  free, fix : parameter names to free / to fix at their start value
+    model : a variant name (default: `default_model(rig)`);  free, fix : parameter names to free /
+        to fix at their start value
     on_selected : called with the selection before the fit starts (the CLI says what it fits)
     Returns the selection and the FitResult.
     """
+    model = model or default_model(rig)
     sel = select(series, t_from, t_to, swing, marks, where)
     if on_selected is not None:
         on_selected(sel)

@@ -90,6 +90,11 @@ class Variant(ABC):
     def trajectory(self, values: Mapping[str, float], rig: Rig) -> Trajectory:
         """The reference right-hand side and output equation for one real parameter vector."""
 
+    def start_model(self) -> "Variant":
+        """The variant whose outputs start values are found with (its own, or a cheaper one whose
+        outputs are the same to first order: the linear model for its extensions)."""
+        return self
+
     def sensitivities(self, values: Mapping[str, float], free: Sequence[str], t: np.ndarray, rig: Rig,
                       grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Outputs y0 (N, 6) and exact sensitivities S (len(free), N, 6), S[k] = dy0 / d free[k].

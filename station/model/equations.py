@@ -185,7 +185,7 @@ def observe(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
     """Eq. (6) for states xs (K, N, 8); batch member b reads trajectory member[b].
 
     Per member b: A, Minv (B,4,4), jac (B,2,4), dc (B,8), pos (B,3), R_l (B,), c_mb (B,3,3),
-    bias (B,6). Returns y (B, N, 6) in F_M [rad/s, m/s^2], of xs's number type.
+    bias (B,6), R_o (B,). Returns y (B, N, 6) in F_M [rad/s, m/s^2], of xs's number type.
     """
     nb = member.shape[0]
     n_s = xs.shape[1]
@@ -198,7 +198,7 @@ def observe(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
         for n in range(n_s):
             x = xs[member[b], n]
             damping(x, jac[b], dc[b], w)
-            observe_sample(x, w, A[b], Minv[b], pos[b], R_l[b], c_mb[b], bias[b], R_o, g, qdd, ob, fb, y[b, n])
+            observe_sample(x, w, A[b], Minv[b], pos[b], R_l[b], c_mb[b], bias[b], R_o[b], g, qdd, ob, fb, y[b, n])
     return y
 
 

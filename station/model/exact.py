@@ -47,13 +47,26 @@ EXACT_PARAMETERS: tuple[str, ...] = ("R_o", "d", "r", "e", "g", "Ix_m", "Iy_m", 
                                      "mk", "mg", "x_M", "y_M", "z_M")
 """The order of the parameter vector p (see the module docstring)."""
 
-TAU_EPS = 1e-4
-"""[rad/s] the lateral hinges' Coulomb friction is -mu_l R_o tanh(tau' / TAU_EPS): a sign smoothed
-over a rate far below any swing's (the lateral sway moves tau at ~1e-3 rad/s and more)."""
+TAU_EPS = 1e-3
+"""[rad/s] the lateral hinges' Coulomb friction is -mu_l R_o tanh(tau' / TAU_EPS): the sign of dry
+friction smoothed over a rate below a lateral sway's (a 2 mrad sway moves tau at ~4e-3 rad/s), so
+that the estimator's 0.05 s step resolves its turns (1e-4 rad/s left errors of a resolution)."""
 
-N_FORCING = 9
+N_FORCING = 10
 """Length of the forcing coefficient vector fc: the damping coefficients of eq. (4) in the order of
-station.model.equations.DAMPING (dX dY dN dM cX cY cN cM), then mu_l [m/s^2]."""
+station.model.equations.DAMPING (dX dY dN dM cX cY cN cM), then mu_l [m/s^2], then TAU_EPS [rad/s]
+(a constant, carried in the vector: numba's cache would keep a compiled global's old value)."""
+
+
+def forcing_vector(damping=None, mu_l=0.0) -> np.ndarray:
+    """fc (N_FORCING,): eq. (4)'s coefficients `damping` (8, DAMPING order; default none), the
+    lateral hinges' friction mu_l [m/s^2] and TAU_EPS."""
+    fc = np.zeros(N_FORCING, dtype=np.result_type(float, *([] if damping is None else [np.asarray(damping)])))
+    if damping is not None:
+        fc[:8] = damping
+    fc[8] = mu_l
+    fc[9] = TAU_EPS
+    return fc
 
 
 def arm_ratios(m: float, R_o: float, arm_mass: float, arm_cg: float | None = None,
@@ -248,7 +261,7 @@ def _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp
         for i in range(3):
             Q += JG[i, a_] * FI[i]
         rhs[a_] = Q - bias
-    rhs[2] -= p[0] * fc[8] * np.tanh(xd[2] / TAU_EPS)
+    rhs[2] -= p[0] * fc[8] * np.tanh(xd[2] / fc[9])
     # constraints
     for n in range(2):
         J = JP if n == 0 else JQ
@@ -358,5 +371,5 @@ def observe_states(states, p, fc, c_mb, bias):
     return y
 
 
-__all__ = ["EXACT_PARAMETERS", "N_FORCING", "TAU_EPS", "accelerations", "arm_ratios", "imu_outputs",
+__all__ = ["EXACT_PARAMETERS", "N_FORCING", "TAU_EPS", "accelerations", "arm_ratios", "forcing_vector", "imu_outputs",
            "observe_states", "rhs", "state_kinematics"]

@@ -159,7 +159,8 @@ class LinearModel(Variant):
         bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
         return observe(xs, member, c(sy.A, dtype=dt), c(sy.Minv, dtype=dt), c(sy.jac, dtype=dt),
                        c(sy.dc, dtype=dt), c(pos, dtype=dt), c(v["R_l"], dtype=dt),
-                       c(self.dcm(v, rig), dtype=dt), c(bias, dtype=dt), float(rig.pendulum_length), G0)
+                       c(self.dcm(v, rig), dtype=dt), c(bias, dtype=dt),
+                       np.full(member.size, rig.pendulum_length, dtype=dt), G0)
 
     def sensitivities(self, values: Mapping[str, float], free: Sequence[str], t: np.ndarray, rig: Rig,
                       grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:

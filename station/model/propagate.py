@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from .equations import damping
+from .forcing import general
 
 
 @dataclass(frozen=True)
@@ -98,13 +99,16 @@ def _etd3_close(base, gam2, gam3, wm, w, wn, first, out):
 
 
 @numba.njit(cache=True)
-def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
+def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
     """Third-order exponential multistep predictor-corrector (ETD3).
 
     The forcing w is interpolated quadratically through w_{n-1}, w_n, w_{n+1}:
         x_{n+1} = Phi x_n + Gam1 w_n + Gam2 (w_{n+1} - w_{n-1})/2 + Gam3 (w_{n+1} - 2 w_n + w_{n-1})
     with Gam_k = h phi_k(F h) G; the predictor takes w_{n+1} ~ 2 w_n - w_{n-1}; the first step is ETD2.
+    w is eq. (4)'s damping, plus the extensions' forces (station.model.forcing.general) when gx
+    (B, G_LEN) has columns (the linear model passes gx of shape (B, 0)).
     """
+    more = gx.shape[1] > 0
     nb = x0.shape[0]
     for b in range(nb):
         x = np.empty(8, dtype=np.complex128)
@@ -117,6 +121,8 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
             x[i] = x0[b, i]
         for n in range(n_steps + 1):
             damping(x, jac[b], dc[b], w)
+            if more:
+                general(x, jac[b], dc[b], gx[b], w)
             for i in range(8):
                 xs[b, n, i] = x[i]
             for k in range(4):
@@ -138,6 +144,8 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws):
                 wp[k] = 2.0 * w[k] - wm[k]
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, xp)   # predictor
             damping(xp, jac[b], dc[b], wp)
+            if more:
+                general(xp, jac[b], dc[b], gx[b], wp)
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, x)    # corrector
             for k in range(4):
                 wm[k] = w[k]
@@ -174,14 +182,15 @@ def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
-              structure: np.ndarray | None = None, dynamics: np.ndarray | None = None
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              structure: np.ndarray | None = None, dynamics: np.ndarray | None = None,
+              gx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """States xs (K, n_steps+1, 8), damping forces ws (K, n_steps+1, 4) on the uniform grid, for the
     K distinct trajectories of the batch, and each batch member's index among them (B,).
 
     structure, dynamics : optional (B, k) arrays of the parameters that shape F and G, and of every
     parameter that shapes the trajectory; batch members that share them share the work (in a
     complex-step batch most members perturb output-only parameters or the initial state).
+    gx : optional (B, G_LEN) coefficients of the extensions' forces (station.model.forcing)
     """
     nb = x0.shape[0]
     if structure is not None:
@@ -197,6 +206,7 @@ def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
     xs = np.empty((k, n_steps + 1, 8), dtype=np.complex128)
     ws = np.empty((k, n_steps + 1, 4), dtype=np.complex128)
     c = np.ascontiguousarray
+    g = np.zeros((k, 0), dtype=np.complex128) if gx is None else c(gx[du], dtype=np.complex128)
     _propagate3(c(phi[du]), c(gam1[du]), c(gam2[du]), c(gam3[du]), c(jac[du], dtype=np.complex128),
-               c(dc[du], dtype=np.complex128), c(x0[du], dtype=np.complex128), int(n_steps), xs, ws)
+                c(dc[du], dtype=np.complex128), c(x0[du], dtype=np.complex128), int(n_steps), xs, ws, g)
     return xs, ws, dinv

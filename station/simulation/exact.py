@@ -37,7 +37,7 @@ from .. import frames
 from ..constants import G0
 from ..errors import StationError
 from ..model.equations import DAMPING
-from ..model.exact import N_FORCING, arm_ratios, observe_states, rhs
+from ..model.exact import N_FORCING, arm_ratios, forcing_vector, observe_states, rhs
 from ..rig import Rig
 from ..series import ImuSeries
 from . import instrument
@@ -144,6 +144,50 @@ def exact_parameters(rig: Rig, values: Mapping[str, float], *, R_o: float | None
                      values["x_M"], values["y_M"], values["z_M"]])
 
 
+EFFECT_MODEL = {"arm-dynamics": "arm-dynamics", "lateral-friction": "lateral-friction",
+                "viscous-damping": "viscous-damping", "gyro-scale": "gyro-scale", "accel-scale": "accel-scale",
+                "time-offset": "time-offset", "accel-bias": "accel-bias", "clock-rate": "clock-rate",
+                "pendulum-length": "pendulum-length"}
+"""Each simulated effect and the model extension (station.model.hypotheses) that describes it;
+filter-delay has none (a common delay is not observable)."""
+
+
+def effect_truth(rig: Rig, truth: Truth, effects: Mapping[str, object] | None = None) -> dict[str, float]:
+    """The true values, in the estimator's parameter names, of a simulation with these effects:
+    the truth's values plus what each effect sets (arm_mass, mu_l, cX.., k_p.., dt_acc, bias_ax..,
+    kappa_clock, R_o), for tests and benchmarks that compare estimates with the truth."""
+    effects = dict(effects or {})
+    values = dict(truth.values)
+    m = rig.mass
+
+    def val(name):
+        v = effects.get(name)
+        return EFFECTS[name].default if v is None else v
+
+    if "arm-dynamics" in effects:
+        values["arm_mass"] = rig.arm_mass if effects["arm-dynamics"] is None else float(effects["arm-dynamics"])
+    if "lateral-friction" in effects:
+        values["mu_l"] = float(val("lateral-friction"))
+    if "viscous-damping" in effects:
+        c = float(val("viscous-damping"))
+        values.update(cX=values.get("cX", 0.0) + c, cY=values.get("cY", 0.0) + c,
+                      cN=values.get("cN", 0.0) + c * values["Iz_B"] / m, cM=values.get("cM", 0.0) + c * values["Iy_B"] / m)
+    for name, chans in (("gyro-scale", GYRO), ("accel-scale", ACCEL)):
+        if name in effects:
+            values.update({f"k_{c}": f - 1.0 for c, f in zip(chans, _channels(effects[name], chans, 1.0))})
+    if "time-offset" in effects:
+        values["dt_acc"] = float(val("time-offset"))
+    if "accel-bias" in effects:
+        values.update({f"bias_{c}": values.get(f"bias_{c}", 0.0) + b
+                       for c, b in zip(ACCEL, _channels(effects["accel-bias"], ACCEL, 0.0))})
+    if "clock-rate" in effects:
+        values["kappa_clock"] = float(val("clock-rate"))
+    if "pendulum-length" in effects:
+        values["R_o"] = rig.pendulum_length / (1.0 + float(val("pendulum-length")))
+    values["R_l"] = values["R_o"] if "R_o" in values else rig.pendulum_length   # ball hinges: R_l = R_o
+    return values
+
+
 def exact_motion(rig: Rig, values: Mapping[str, float], t_end: float, *, arm_mass: float = 0.0,
                  R_o: float | None = None, fc: np.ndarray | None = None, fine_rate: float = 400.0,
                  t_start: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -157,9 +201,7 @@ def exact_motion(rig: Rig, values: Mapping[str, float], t_end: float, *, arm_mas
     """
     p = exact_parameters(rig, values, R_o=R_o, arm_mass=arm_mass)
     if fc is None:
-        fc = np.zeros(N_FORCING)
-        for i, n in enumerate(DAMPING):
-            fc[i] = values.get(n, 0.0)
+        fc = forcing_vector([values.get(n, 0.0) for n in DAMPING])
     s0 = np.array([values.get(f"{q}_0", 0.0) for q in ("sigma", "tau", "psi", "theta")]
                   + [values.get(f"{q}_dot_0", 0.0) for q in ("sigma", "tau", "psi", "theta")])
     t, states = _motion(s0, p, fc, t_start, t_end, fine_rate)
@@ -220,9 +262,7 @@ def simulate_exact(rig: Rig, truth: Truth, effects: Mapping[str, object] | None 
     if "arm-dynamics" in effects and not arm:
         raise StationError("arm-dynamics: give the arm mass (arm-dynamics=KG) or an arm_mass in the rig file")
     p = exact_parameters(rig, values, R_o=R_true, arm_mass=arm)
-    fc = np.zeros(N_FORCING)
-    for i, n in enumerate(DAMPING):
-        fc[i] = values.get(n, 0.0)
+    fc = forcing_vector([values.get(n, 0.0) for n in DAMPING])
     if "viscous-damping" in effects:
         c = float(val("viscous-damping"))
         fc[DAMPING.index("cX")] += c

@@ -1,0 +1,62 @@
+"""Where numba keeps the compiled kernels: a directory keyed by the compiled sources' content.
+
+numba's own cache is keyed per source file and does not see a change in another file whose
+function a kernel calls (a kernel compiled against an old `station.model.forcing` would stay), and
+it needs a writable directory beside the package or in HOME. So the station names the directory
+itself, once, before any kernel is compiled: <cache home>/station-numba/<hash of station/model/*.py>,
+with <cache home> $XDG_CACHE_HOME or ~/.cache, else the system's temporary directory; a user's
+NUMBA_CACHE_DIR wins. Infrastructure, not physics: it is the one module below station/ besides the
+edges that reads files (their bytes, for the key).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parent
+
+
+def source_key() -> str:
+    """SHA-256 (16 hex digits) of the compiled model sources."""
+    h = hashlib.sha256()
+    for f in sorted((_ROOT / "model").rglob("*.py")):
+        h.update(f.relative_to(_ROOT).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _writable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = d / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def configure() -> str | None:
+    """Set NUMBA_CACHE_DIR (and numba's config if numba is loaded) unless the user set it; returns it."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    key = source_key()
+    homes = []
+    if os.environ.get("XDG_CACHE_HOME"):
+        homes.append(Path(os.environ["XDG_CACHE_HOME"]))
+    try:
+        homes.append(Path.home() / ".cache")
+    except (RuntimeError, KeyError):
+        pass
+    homes.append(Path(tempfile.gettempdir()) / f"station-{os.getuid() if hasattr(os, 'getuid') else 'user'}")
+    for home in homes:
+        d = home / "station-numba" / key
+        if _writable(d):
+            os.environ["NUMBA_CACHE_DIR"] = str(d)
+            if "numba" in sys.modules:
+                sys.modules["numba"].config.CACHE_DIR = str(d)
+            return str(d)
+    return None

@@ -1,0 +1,362 @@
+"""The diagnosis: show what the model gets wrong, name the cause, extend the model, measure the gain.
+
+Starting from a fit of the base model (the station's default for the rig, or one named):
+
+1. Residual analysis (station.diagnosis.residuals): per channel the level against the resolution,
+   whiteness and spectral lines located among the mode frequencies.
+2. Gross unit errors first: rates logged in deg/s but declared rad/s (or the reverse), specific
+   forces in g: each is a refit with the gyro (accelerometer) scale fixed at the unit's factor; a
+   unit is named only if its likelihood is better by far more than any hypothesis could be by chance.
+3. Every hypothesis of station.model.hypotheses not in the model: a score (Lagrange-multiplier) test
+   at the current fit, from one evaluation of the model with every hypothesis's parameters at their
+   null values:
+
+       LM = g_h^T (I_hh - I_hb I_bb^-1 I_bh)^-1 g_h  ~  chi^2(k_h)
+
+   with g and I the gradient and information of the likelihood (the solver's, R fixed), b the free
+   parameters of the current fit, h the hypothesis's k_h tested parameters.
+4. The leading hypotheses (smallest score p-values, up to `refits`) are refitted; the likelihood
+   ratio LR = 2 (J_current - J_extended) ~ chi^2(k_h), with AIC and BIC. The best is accepted if its
+   LR p-value is below `alpha` (default 1e-3 per test: with ten hypotheses a family-wise level of
+   about 1 %); the model is extended, and steps 3-4 repeat until nothing significant is left.
+5. What is left over: every channel still not white or above its resolution, with its lines and
+   where they lie, is reported as unexplained, never forced onto the nearest name.
+
+The report gives, per accepted step, the evidence (statistic, p-value, AIC and BIC change), the
+residual RMS and whiteness before and after, and how far each inertia estimate moved in its sigma.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from ..constants import INERTIA
+from ..errors import FitError, StationError
+from ..estimation import FitOptions, FitResult, Problem, fit
+from ..estimation.problem import information
+from ..estimation.start import start_parameters
+from ..model import EXTENSIONS, get_variant
+from ..params import FIXED, FREE, ParameterSet
+from ..rig import Rig
+from ..series import CHANNELS, ImuSeries
+from .residuals import ResidualReport, analyse_fit
+
+DEFAULT_ALPHA = 1e-3
+"""Significance level of each likelihood-ratio test [-]."""
+UNIT_FACTORS = {"gyro-scale": (("deg/s logged as rad/s", 180 / math.pi), ("rad/s logged as deg/s", math.pi / 180)),
+                "accel-scale": (("g logged as m/s^2", 1 / 9.80665), ("m/s^2 logged as g", 9.80665))}
+"""Unit errors tried first: the factor the data are off by."""
+UNIT_TRIGGER = 100.0
+"""Unit errors are tried when some channel's residual RMS exceeds this many resolutions [-]
+(a deg/s log declared rad/s leaves ~1000, an ordinary push's second-order terms ~30)."""
+UNIT_MIN_LR = 1e3
+"""A unit error is named when its likelihood ratio exceeds this [-] (far beyond any chance)."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A hypothesis's score test at the current fit: statistic LM [-], degrees of freedom, p-value."""
+
+    name: str
+    statistic: float
+    dof: int
+    p_value: float
+
+
+@dataclass(frozen=True)
+class Step:
+    """One accepted extension with its evidence and gain.
+
+    statistic, dof, p_value : the likelihood-ratio test;  delta_aic, delta_bic : extended minus
+    current (negative: better);  log_likelihood_before/after [nats];  residual_rms_before/after:
+    per channel [rad/s, m/s^2];  white_before/after per channel;  shift_sigma: how far each
+    inertia estimate moved, in the extended fit's sigma;  estimates: the tested parameters' values
+    and sigmas;  note: e.g. the unit error named
+    """
+
+    accepted: str
+    statistic: float
+    dof: int
+    p_value: float
+    delta_aic: float
+    delta_bic: float
+    log_likelihood_before: float
+    log_likelihood_after: float
+    residual_rms_before: dict[str, float]
+    residual_rms_after: dict[str, float]
+    white_before: dict[str, bool]
+    white_after: dict[str, bool]
+    shift_sigma: dict[str, float]
+    estimates: dict[str, tuple[float, float]]
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Unexplained:
+    """A residual no hypothesis explains: the channel, what (not white / above resolution / a line),
+    and the line's frequency [Hz] and location label where there is one."""
+
+    channel: str
+    what: str
+    frequency: float | None = None
+    location: str | None = None
+    text: str = ""
+
+
+@dataclass
+class Diagnosis:
+    """The diagnosis of one swing (see the module docstring).
+
+    base_model, final_model : model names;  accepted : extension names in the order accepted
+    steps : one Step per accepted extension;  candidates : the first round's score tests, best first
+    rounds : every round's score tests;  unexplained : what is left;  fit : the final model's fit
+    base_fit : the base model's;  residuals_before/after : ResidualReport of the two;  alpha : the level
+    """
+
+    base_model: str
+    final_model: str
+    accepted: list[str]
+    steps: list[Step]
+    candidates: list[Candidate]
+    rounds: list[list[Candidate]]
+    unexplained: list[Unexplained]
+    fit: FitResult
+    base_fit: FitResult
+    residuals_before: ResidualReport
+    residuals_after: ResidualReport
+    alpha: float = DEFAULT_ALPHA
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def rejected_base(self) -> bool:
+        """True if the base model was extended (some hypothesis was significant)."""
+        return bool(self.accepted)
+
+
+def _loglik(res: FitResult) -> float:
+    """The concentrated log-likelihood of a fit [nats] (minus the solver's cost J)."""
+    return -res.history[-1].cost
+
+
+def _n_data(res: FitResult) -> int:
+    return int(np.isfinite(res.residuals).sum())
+
+
+def _k_free(res: FitResult) -> int:
+    return len(res.sigma)
+
+
+def _rms(res: FitResult) -> dict[str, float]:
+    return {c: res.residual_rms[c] for c in CHANNELS}
+
+
+def _white(rep: ResidualReport) -> dict[str, bool]:
+    return {c: bool(rep[c].white) if rep[c].present else True for c in CHANNELS}
+
+
+def _extended_name(model: str, ext: str) -> str:
+    return model + "+" + ext
+
+
+def _has(model: str, ext: str) -> bool:
+    return ext in model.split("+")[1:]
+
+
+def _start_from(res: FitResult, model: str, rig: Rig, test: str | None = None) -> ParameterSet:
+    """The parameter set of `model` started at the fit `res` (its values and statuses), the extension
+    `test`'s tested parameters at their null values and free."""
+    mdl = get_variant(model)
+    ps = mdl.default_parameters(rig)
+    vals = {p.name: p.value for p in res.params if p.name in ps}
+    ps = ps.with_values(vals)
+    for p in res.params:
+        if p.name in ps and ps[p.name].status != p.status and p.status != "excluded":
+            ps = ps.with_status(p.name, p.status, p.reason)
+    if test is not None:
+        ext = EXTENSIONS[test]()
+        ps = ps.with_values(ext.null(rig))
+        for n in ext.tested:
+            ps = ps.with_status(n, FREE)
+    return ps
+
+
+def score_tests(res: FitResult, series: ImuSeries, rig: Rig, names: Sequence[str]) -> list[Candidate]:
+    """The score test of each extension in `names` at the fit `res` (its model), best first."""
+    if not names:
+        return []
+    full = res.model + "".join(f"+{n}" for n in names)
+    mdl = get_variant(full)
+    ps = mdl.default_parameters(rig)
+    ps = ps.with_values({p.name: p.value for p in res.params if p.name in ps})
+    tested = {}
+    for n in names:
+        ext = EXTENSIONS[n]()
+        ps = ps.with_values(ext.null(rig))
+        tested[n] = [t for t in ext.tested]
+    base_free = [n for n in res.sigma]
+    cols = base_free + [t for n in names for t in tested[n] if t not in base_free]
+    prob = Problem(mdl, series, rig)
+    y0, S = prob.evaluate(ps, cols)
+    v = prob.residuals(y0)
+    Mi, g = information(S, v, prob.noise_var(v), prob.mask)
+    nb = len(base_free)
+    out = []
+    for n in names:
+        idx = [cols.index(t) for t in tested[n]]
+        b = list(range(nb))
+        Ibb = Mi[np.ix_(b, b)]
+        Ihb = Mi[np.ix_(idx, b)]
+        Ihh = Mi[np.ix_(idx, idx)]
+        # the efficient information of the tested parameters, by the SVD pseudo-inverse of I_bb
+        d = np.sqrt(np.maximum(np.diag(Ibb), 1e-300))
+        Ibb_pinv = np.linalg.pinv(Ibb / np.outer(d, d), rcond=1e-12) / np.outer(d, d)
+        eff = Ihh - Ihb @ Ibb_pinv @ Ihb.T
+        gh = g[idx] - Ihb @ (Ibb_pinv @ g[b])
+        de = np.sqrt(np.maximum(np.abs(np.diag(eff)), 1e-300))
+        lm = float((gh / de) @ np.linalg.pinv(eff / np.outer(de, de), rcond=1e-10) @ (gh / de))
+        k = len(idx)
+        out.append(Candidate(n, max(lm, 0.0), k, float(stats.chi2.sf(max(lm, 0.0), k))))
+    out.sort(key=lambda c: (c.p_value, -c.statistic / c.dof))
+    return out
+
+
+def _refit(res: FitResult, series: ImuSeries, rig: Rig, ext: str, options: FitOptions | None) -> FitResult:
+    model = _extended_name(res.model, ext)
+    ps = _start_from(res, model, rig, ext)
+    return fit(series, rig, model=model, params=ps, options=options)
+
+
+def _unit_errors(base: FitResult, series: ImuSeries, rig: Rig, options: FitOptions | None):
+    """The best unit-error refit, if one is far better: (name, note, fit) or None."""
+    best = None
+    for ext, units in UNIT_FACTORS.items():
+        cols = slice(0, 3) if ext == "gyro-scale" else slice(3, 6)
+        if not np.isfinite(series.y[:, cols]).any():
+            continue
+        for note, factor in units:
+            scaled = ImuSeries(series.t, series.y.copy(), series.t_acq, dict(series.meta))
+            scaled.y[:, cols] /= factor
+            model = _extended_name(base.model, ext)
+            mdl = get_variant(model)
+            try:
+                start = start_parameters(mdl.start_model(), rig, scaled)
+            except StationError:
+                continue
+            ps = mdl.default_parameters(rig).with_values(start.values())
+            chans = ("p", "q", "r") if ext == "gyro-scale" else ("ax", "ay", "az")
+            for c in chans:
+                ps = ps.with_values({f"k_{c}": factor - 1.0}).with_status(f"k_{c}", FIXED, f"unit error: {note}")
+            try:
+                res = fit(series, rig, model=model, params=ps, options=options)
+            except StationError:
+                continue
+            lr = 2.0 * (_loglik(res) - _loglik(base))
+            if lr > UNIT_MIN_LR and (best is None or lr > best[3]):
+                best = (ext, note, res, lr)
+    return best
+
+
+def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alpha: float = DEFAULT_ALPHA,
+             max_steps: int = 4, refits: int = 3, hypotheses: Sequence[str] | None = None,
+             options: FitOptions | None = None, progress: Callable[[str], None] | None = None) -> Diagnosis:
+    """Diagnose one swing (see the module docstring); returns a Diagnosis.
+
+    base_model : the model to start from (default: the station's default for this rig,
+                 station.estimation.workflow.default_model)
+    alpha : level of each likelihood-ratio test;  max_steps : extensions accepted at most
+    refits : hypotheses refitted per round;  hypotheses : the names considered (default: all)
+    progress : called with a line of text per stage
+    """
+    from ..estimation.workflow import default_model
+    say = progress or (lambda _msg: None)
+    base_model = base_model or default_model(rig)
+    names = list(EXTENSIONS) if hypotheses is None else list(hypotheses)
+    unknown = [n for n in names if n not in EXTENSIONS]
+    if unknown:
+        raise StationError(f"unknown hypothesis(es) {unknown} (expected: {', '.join(EXTENSIONS)})")
+    say(f"fitting the base model {base_model}")
+    base = fit(series, rig, model=base_model, options=options)
+    current = base
+    rep_base = analyse_fit(base, rig)
+    steps: list[Step] = []
+    rounds: list[list[Candidate]] = []
+    notes: list[str] = []
+
+    def step_for(ext: str, new: FitResult, lr: float, k: int, rep_new: ResidualReport, note: str = "") -> Step:
+        n = _n_data(new)
+        shift = {p: (new.params[p].value - current.params[p].value) / new.sigma[p]
+                 for p in INERTIA if p in new.sigma and new.sigma[p] > 0}
+        tested = EXTENSIONS[ext].tested
+        est = {t: (new.params[t].value, new.sigma.get(t, float("nan"))) for t in tested if t in new.params}
+        return Step(ext, lr, k, float(stats.chi2.sf(max(lr, 0.0), k)), 2 * k - lr, k * math.log(n) - lr,
+                    _loglik(current), _loglik(new), _rms(current), _rms(new), _white(analyse_fit(current, rig)),
+                    _white(rep_new), shift, est, note)
+
+    # gross unit errors first
+    if any(n in UNIT_FACTORS for n in names):
+        ratio = max((current.residual_rms[c] / rig.resolution[j] for j, c in enumerate(CHANNELS)
+                     if math.isfinite(current.residual_rms[c])), default=0.0)
+        if ratio > UNIT_TRIGGER or not current.converged:
+            say("residuals far above the resolution: trying the unit errors")
+            found = _unit_errors(current, series, rig, options)
+            if found is not None:
+                ext, note, new, lr = found
+                rep_new = analyse_fit(new, rig)
+                steps.append(step_for(ext, new, lr, 3, rep_new, f"unit error: {note}"))
+                notes.append(f"{ext}: {note}")
+                current = new
+    for _ in range(max_steps):
+        todo = [n for n in names if not _has(current.model, n)]
+        if not todo:
+            break
+        say(f"score tests of {len(todo)} hypotheses at {current.model}")
+        try:
+            cands = score_tests(current, series, rig, todo)
+        except FitError as e:
+            notes.append(f"score tests failed: {e}")
+            break
+        rounds.append(cands)
+        leading = [c for c in cands if c.p_value < alpha][:refits]
+        if not leading:
+            break
+        tried = []
+        for c in leading:
+            say(f"refitting with {c.name}")
+            try:
+                new = _refit(current, series, rig, c.name, options)
+            except StationError:
+                continue
+            if not new.converged:
+                continue
+            lr = 2.0 * (_loglik(new) - _loglik(current))
+            tried.append((float(stats.chi2.sf(max(lr, 0.0), c.dof)), -lr, c, new))
+        tried.sort(key=lambda x: (x[0], x[1]))
+        if not tried or tried[0][0] >= alpha:
+            break
+        p_lr, neg_lr, cand, new = tried[0]
+        # the accepted model with the extension's own statuses (nonlinear-kinematics: kappa fixed at 1)
+        model = new.model
+        final_ps = _start_from(new, model, rig)
+        ext_obj = EXTENSIONS[cand.name]()
+        defaults = get_variant(model).default_parameters(rig)
+        for t in ext_obj.tested:
+            if defaults[t].status != FREE:
+                final_ps = final_ps.with_values({t: defaults[t].value}).with_status(t, defaults[t].status,
+                                                                                   defaults[t].reason)
+        accepted_fit = fit(series, rig, model=model, params=final_ps, options=options)
+        rep_new = analyse_fit(accepted_fit, rig)
+        steps.append(step_for(cand.name, new, -neg_lr, cand.dof, rep_new))
+        current = accepted_fit
+    rep_final = analyse_fit(current, rig)
+    unexplained = []
+    for f in rep_final.findings:
+        peak = f.peak
+        unexplained.append(Unexplained(f.channel, f.kind, None if peak is None else float(peak.frequency),
+                                       None if peak is None else peak.location.label, f.text))
+    return Diagnosis(base_model, current.model, [s.accepted for s in steps], steps,
+                     rounds[0] if rounds else [], rounds, unexplained, current, base, rep_base, rep_final,
+                     alpha, notes)

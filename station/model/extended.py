@@ -1,0 +1,249 @@
+"""Extensions of the paper's model, each a named physical hypothesis, and the variant that combines them.
+
+`get_variant("linear+arm-dynamics+nonlinear-kinematics")` is the linear variant (eqs. (3)-(6))
+with those extensions (station.model.hypotheses, one module each). An extension declares
+
+    parameters(rig)   its own parameters (name, unit, default status, start value), and any of the
+                      base's whose status it changes (viscous damping, accelerometer biases)
+    tested            the parameters the diagnosis frees from their null values to test it
+    null(rig)         those null values: there the extension is the base model exactly
+    kind              where it acts: "structure" (M, K of eq. (3)), "forcing" (generalized forces,
+                      station.model.forcing), "output" (eq. (6)'s outputs), "timing" (the samples'
+                      times), or "status" (only parameter statuses)
+
+and, for outputs and timing, the map it applies (`scale_outputs`, `model_times`). The variant's
+outputs are complex-step safe throughout, so the contract's complex step gives its exact
+sensitivities (a variant with status-only extensions keeps the linear tangent-linear derivative).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from ..constants import G0
+from ..errors import StationError
+from ..params import Parameter, ParameterSet
+from ..rig import Rig
+from . import forcing, generated
+from .contract import batch
+from .equations import DAMPING, DYNAMICS, STRUCTURE, observe
+from .exact import TAU_EPS, arm_ratios
+from .linear import LinearModel
+from .propagate import Grid, propagate, unique_rows
+
+KINDS = ("structure", "forcing", "output", "timing", "status")
+
+
+def _p(name, value, unit, description, status="free", reason="", bounds=(-np.inf, np.inf)):
+    return Parameter(name, float(value), unit, status, reason, bounds, description)
+
+
+class Extension:
+    """A named physical hypothesis extending the linear model (see the module docstring)."""
+
+    name: str = ""
+    description: str = ""
+    kind: str = "status"
+    tested: tuple[str, ...] = ()
+
+    def parameters(self, rig: Rig) -> list[Parameter]:
+        return []
+
+    def null(self, rig: Rig) -> dict[str, float]:
+        """Values of `tested` at which the extension vanishes."""
+        return {n: 0.0 for n in self.tested}
+
+    def scale_outputs(self, v: Mapping[str, np.ndarray], y: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        """Outputs y (B, N, 6) as the instrument reports them (kind "output")."""
+        return y
+
+    def model_times(self, v: Mapping[str, np.ndarray], tg: np.ndarray, ta: np.ndarray,
+                    t0: float) -> tuple[np.ndarray, np.ndarray]:
+        """The (gyro, accelerometer) model times (B, N) [s] of samples whose times so far are tg, ta
+        (B, N); t0 the first sample's time [s] (kind "timing")."""
+        raise NotImplementedError
+
+
+EXTENSIONS: dict[str, type[Extension]] = {}
+"""Every registered extension by name (filled by station.model.hypotheses)."""
+
+
+def register(cls: type[Extension]) -> type[Extension]:
+    """Class decorator: register an extension under its name."""
+    if cls.kind not in KINDS:
+        raise ValueError(f"extension {cls.name}: kind must be one of {KINDS}, found {cls.kind!r}")
+    EXTENSIONS[cls.name] = cls
+    return cls
+
+
+class ExtendedModel(LinearModel):
+    """The linear model with extensions (in registry order); `name` is "linear+a+b"."""
+
+    def __init__(self, extensions: Sequence[Extension]):
+        order = list(EXTENSIONS)
+        self.extensions = tuple(sorted(extensions, key=lambda e: order.index(e.name)))
+        self.name = "+".join(("linear",) + tuple(e.name for e in self.extensions))
+        self.description = "the linear model with " + ", ".join(e.name for e in self.extensions)
+        kinds = {e.kind for e in self.extensions}
+        self._general = bool(kinds & {"structure", "forcing", "output", "timing"})
+        self._forcing = "forcing" in kinds
+        self._timing = [e for e in self.extensions if e.kind == "timing"]
+        self._output = [e for e in self.extensions if e.kind == "output"]
+
+    # -- parameters ------------------------------------------------------------------------------
+    def default_parameters(self, rig: Rig) -> ParameterSet:
+        ps = {p.name: p for p in super().default_parameters(rig)}
+        for ext in self.extensions:
+            for p in ext.parameters(rig):
+                ps[p.name] = p
+        return ParameterSet(ps.values())
+
+    def structure_names(self, v) -> tuple[str, ...]:
+        return STRUCTURE + tuple(n for n in ("R_o", "arm_mass") if n in v)
+
+    def dynamics_names(self, v) -> tuple[str, ...]:
+        extra = ("R_o", "arm_mass", "kappa_nl", "mu_l", "dIx_B", "Ixy_B", "Ixz_B")
+        return DYNAMICS + tuple(n for n in extra if n in v)
+
+    # -- eq. (3) with the structure extensions ---------------------------------------------------
+    def matrices(self, v: dict[str, np.ndarray], rig: Rig):
+        """M, K (B,4,4) and jac (B,2,4); R_o from the parameter R_o (pendulum-length) if present,
+        the arms' dynamics from arm_mass (arm-dynamics) with the rig file's arm c.g. and inertia."""
+        if not ({"R_o", "arm_mass"} & set(v)):
+            return super().matrices(v, rig)
+        d, m = rig.half_separation, rig.mass
+        struct = np.stack([v[n] for n in self.structure_names(v)], -1)
+        first, inverse = unique_rows(struct)
+        k = first.size
+        M = np.empty((k, 4, 4), dtype=np.complex128)
+        K = np.empty((k, 4, 4), dtype=np.complex128)
+        jac = np.empty((k, 2, 4), dtype=np.complex128)
+        for i, b in enumerate(first):
+            r, e, R_l = v["r"][b], v["e"][b], v["R_l"][b]
+            R_o = v["R_o"][b] if "R_o" in v else rig.pendulum_length
+            mk, mg = arm_ratios(m, R_o, v["arm_mass"][b], rig.arm_cg, rig.arm_inertia) if "arm_mass" in v \
+                else (0.0, 0.0)
+            M[i], K[i] = generated.arms_mass_stiffness(
+                R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0, mk, mg)
+            J = generated.cg_velocity_jacobian(R_o, r, e)
+            jac[i] = J[:2]
+            # the lateral sway's effective length: R_l in place of R_o (the arms' share scales alike)
+            M[i, 1, 1] *= (R_l / R_o) ** 2
+            K[i, 1, 1] *= R_l / R_o
+            jac[i, 1, 1] = J[1, 1] * R_l / R_o
+        return M[inverse], K[inverse], jac[inverse]
+
+    # -- outputs -----------------------------------------------------------------------------------
+    def _exact_parameters(self, v, rig: Rig, R_o) -> np.ndarray:
+        """(B, 16) station.model.exact parameter vectors of the batch (complex)."""
+        m = rig.mass
+        nb = R_o.shape[0]
+        one = np.ones(nb, dtype=np.complex128)
+        Iy, Iz = v["Iy_B"], v["Iz_B"]
+        Ix = Iz - Iy + (v["dIx_B"] if "dIx_B" in v else 0.0)
+        if "arm_mass" in v:
+            mk, mg = arm_ratios(m, R_o, v["arm_mass"], rig.arm_cg, rig.arm_inertia)
+        else:
+            mk = mg = 0.0 * one
+        cols = [R_o, rig.half_separation * one, v["r"], v["e"], G0 * one, Ix / m, Iy / m, Iz / m,
+                (v["Ixy_B"] if "Ixy_B" in v else 0.0 * one) / m, (v["Ixz_B"] if "Ixz_B" in v else 0.0 * one) / m,
+                v["Iyz_B"] / m, mk * one, mg * one, v["x_M"], v["y_M"], v["z_M"]]
+        return np.stack([np.broadcast_to(c, (nb,)) for c in cols], -1).astype(np.complex128)
+
+    def outputs(self, values: Mapping[str, np.ndarray], t: np.ndarray, rig: Rig,
+                grid: Grid | None = None) -> np.ndarray:
+        if not self._general:
+            return super().outputs(values, t, rig, grid)
+        grid = grid or Grid.for_times(t)
+        v = batch(values)
+        nb = next(iter(v.values())).shape[0]
+        sy = self.system(v, rig)
+        R_o = np.broadcast_to(v["R_o"] if "R_o" in v else np.full(nb, rig.pendulum_length, complex), (nb,))
+        gx = None
+        if self._forcing or "R_o" in v or "arm_mass" in v:
+            M, _, _ = self.matrices(v, rig)
+            vo = dict(v, R_l=R_o)
+            Mo, Ko, jac_o = self.matrices(vo, rig)
+            Minv_o = np.linalg.inv(Mo)
+            kappa = np.broadcast_to(v.get("kappa_nl", np.zeros(nb, complex)), (nb,))
+            mu = np.broadcast_to(v.get("mu_l", np.zeros(nb, complex)), (nb,))
+            fc = np.concatenate([np.stack([v[n] for n in DAMPING], -1), mu[:, None],
+                                 np.full((nb, 1), TAU_EPS)], -1)
+            gx = forcing.pack(R_o, mu, kappa, M, -Minv_o @ Ko, Minv_o, jac_o,
+                              self._exact_parameters(v, rig, R_o), fc)
+        if self._timing:
+            span = float(t[-1] - t[0])
+            grid = Grid(grid.t0, grid.h, grid.n_steps + int(np.ceil(0.1 * span / grid.h)) + 2)
+        xs, ws, member = propagate(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, grid.h, grid.n_steps,
+                                   structure=np.stack([v[n] for n in self.structure_names(v)], -1),
+                                   dynamics=np.stack([v[n] for n in self.dynamics_names(v)], -1), gx=gx)
+        bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
+        if self._timing:
+            tg = np.broadcast_to(t.astype(np.complex128), (nb, t.size)).copy()
+            ta = tg.copy()
+            for ext in self._timing:
+                tg, ta = ext.model_times(v, tg, ta, grid.t0)
+            xs, ws = xs[member], ws[member]
+            xd = xs @ np.swapaxes(sy.F, 1, 2) + ws @ np.swapaxes(sy.Gm, 1, 2)   # eq. (5)
+            members = np.arange(nb)
+            yg = self._observe_any(v, sy, _hermite_members(grid, tg, xs, xd), None, members, rig, R_o, gx, bias)
+            ya = self._observe_any(v, sy, _hermite_members(grid, ta, xs, xd), None, members, rig, R_o, gx, bias)
+            y = np.concatenate([yg[..., :3], ya[..., 3:]], -1)
+        else:
+            node = grid.nodes(t)
+            if node is not None:
+                x, n_at = xs[:, node], ws[:, node]   # the forces at the nodes are the propagation's
+            else:
+                xs, ws = xs[member], ws[member]
+                xd = xs @ np.swapaxes(sy.F, 1, 2) + ws @ np.swapaxes(sy.Gm, 1, 2)
+                x, n_at = grid.hermite(t, xs, xd, axis=1), None
+                member = np.arange(member.size)
+            y = self._observe_any(v, sy, np.ascontiguousarray(x), n_at, member, rig, R_o, gx, bias)
+        for ext in self._output:
+            y = ext.scale_outputs(v, y, bias)
+        return y
+
+    def _observe_any(self, v, sy, xs, ns, member, rig, R_o, gx, bias):
+        """Eq. (6), with the extensions' forces and exact remainder if gx; ns: the forces at xs if known."""
+        if gx is None:
+            return self._observe(v, sy, xs, member, rig)
+        c = np.ascontiguousarray
+        cc = np.complex128
+        pos = np.stack([v["x_M"], v["y_M"], v["z_M"]], -1)
+        ns = np.zeros((0, 0, 4), dtype=cc) if ns is None else c(ns, dtype=cc)
+        return forcing.observe_general(c(xs, dtype=cc), ns, member, c(sy.A, dtype=cc), c(sy.Minv, dtype=cc),
+                                       c(sy.jac, dtype=cc), c(sy.dc, dtype=cc), c(pos, dtype=cc),
+                                       c(v["R_l"], dtype=cc), c(self.dcm(v, rig), dtype=cc), c(bias, dtype=cc),
+                                       c(R_o, dtype=cc), G0, c(gx, dtype=cc))
+
+    def start_model(self) -> LinearModel:
+        return LinearModel()
+
+    def sensitivities(self, values, free, t, rig, grid=None):
+        if not self._general:
+            return super().sensitivities(values, free, t, rig, grid)
+        from .contract import Variant
+        return Variant.sensitivities(self, values, free, t, rig, grid)
+
+    def trajectory(self, values, rig):
+        if self._general:
+            raise StationError(f"model {self.name}: simulate it with station.simulation.exact (effects), "
+                               "not by its estimator equations")
+        return super().trajectory(values, rig)
+
+
+def _hermite_members(grid: Grid, tm: np.ndarray, xs: np.ndarray, xd: np.ndarray) -> np.ndarray:
+    """States (B, N, 8) at member-wise (complex) times tm (B, N) [s] by the cubic Hermite step of
+    station.model.propagate.Grid, extrapolating up to a step beyond the grid's ends."""
+    u = (tm - grid.t0) / grid.h
+    idx = np.clip(np.floor(u.real).astype(int), 0, max(grid.n_steps - 1, 0))
+    s = (u - idx)[..., None]
+    h00 = 2 * s ** 3 - 3 * s ** 2 + 1
+    h10 = s ** 3 - 2 * s ** 2 + s
+    h01 = -2 * s ** 3 + 3 * s ** 2
+    h11 = s ** 3 - s ** 2
+    b = np.arange(tm.shape[0])[:, None]
+    nxt = np.minimum(idx + 1, grid.n_steps)
+    return np.ascontiguousarray(h00 * xs[b, idx] + h10 * grid.h * xd[b, idx]
+                                + h01 * xs[b, nxt] + h11 * grid.h * xd[b, nxt])

@@ -1,0 +1,208 @@
+"""Generalized forces beyond eq. (4): Coulomb friction of the lateral hinges and the exact nonlinear terms.
+
+The linear family integrates x' = F x + G n(x) (eq. (5)) with n the generalized force per unit
+mass. For the paper's model n = w, the damping of eq. (4) (station.model.equations.damping). The
+extensions add, per batch member, with the coefficient vector g (layout GENERAL below):
+
+    lateral-friction      n_tau += -R_o mu_l tanh(tau' / TAU_EPS)              (station.model.exact)
+    nonlinear-kinematics  n += kappa M r(x),  r = q''_exact(x) - q''_lin,R_o(x)
+
+r is the part of the exact accelerations (station.model.exact, with the damping of eq. (4) and the
+friction in their exact kinematic form) that the linearisation about rest leaves out:
+q''_lin,R_o = A_o q + M_o^-1 w_o is eq. (3) of the same rig with the lateral length R_o (ball
+hinges) and w_o the damping and friction as above, so that at kappa = 1 the model is linear part +
+exact remainder, and with R_l = R_o exactly the exact dynamics. The outputs get the
+same treatment: y = y_lin + kappa (y_exact - y_lin,R_o), eq. (6) plus the exact output's remainder.
+kappa = 0 is the linear model (its own arithmetic: the branch is not taken).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .equations import damping, observe_sample
+from .exact import N_FORCING, TAU_EPS, _dynamics, _point, _solve, _work, state_kinematics
+from .generated_exact import exact_kinematics
+
+# layout of the per-member coefficient vector g (constants travel in it, not as compiled globals:
+# numba's cache would keep another module's old value)
+G_R_O, G_MU, G_KAPPA, G_EPS = 0, 1, 2, 3
+G_M = 4                  # M (4x4), row-major, the model's mass matrix of eq. (3)
+G_AO = G_M + 16          # A_o = -M_o^-1 K_o (4x4)
+G_MINVO = G_AO + 16      # M_o^-1 (4x4)
+G_JACO = G_MINVO + 16    # jac_o (2x4)
+G_P = G_JACO + 8         # exact parameters (16), station.model.exact.EXACT_PARAMETERS
+G_FC = G_P + 16          # exact forcing coefficients (N_FORCING): eq. (4)'s, then mu_l
+G_LEN = G_FC + N_FORCING
+"""Length of g."""
+
+
+def pack(R_o, mu, kappa, M, A_o, Minv_o, jac_o, p, fc) -> np.ndarray:
+    """The coefficient vectors g (B, G_LEN) of a batch (complex): R_o [m], mu_l [m/s^2], kappa [-]
+    (B,); M, A_o, Minv_o (B,4,4); jac_o (B,2,4); p (B,16); fc (B,N_FORCING)."""
+    nb = M.shape[0]
+    g = np.zeros((nb, G_LEN), dtype=np.complex128)
+    g[:, G_R_O] = R_o
+    g[:, G_MU] = mu
+    g[:, G_KAPPA] = kappa
+    g[:, G_EPS] = TAU_EPS
+    g[:, G_M:G_AO] = M.reshape(nb, 16)
+    g[:, G_AO:G_MINVO] = A_o.reshape(nb, 16)
+    g[:, G_MINVO:G_JACO] = Minv_o.reshape(nb, 16)
+    g[:, G_JACO:G_P] = jac_o.reshape(nb, 8)
+    g[:, G_P:G_FC] = p
+    g[:, G_FC:] = fc
+    return g
+
+
+@numba.njit(cache=True)
+def _exact_remainder(x, jac, dc, g, r, xdd):
+    """r (4) = q''_exact(x) - q''_lin,R_o(x); xdd (6): the exact x'' (filled)."""
+    dt = x.dtype
+    p = g[G_P:G_FC]
+    fc = g[G_FC:]
+    xx, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
+    _dynamics(x, p, fc, xx, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+    wo = np.empty(4, dtype=dt)
+    jac_o = np.empty((2, 4), dtype=dt)
+    for i in range(2):
+        for k in range(4):
+            jac_o[i, k] = g[G_JACO + 4 * i + k]
+    damping(x, jac_o, dc, wo)
+    wo[1] -= g[G_R_O] * g[G_MU] * np.tanh(x[5] / g[G_EPS])   # the friction as the linear model has it
+    for i in range(4):
+        acc = xdd[1 + i]
+        for j in range(4):
+            acc -= g[G_AO + 4 * i + j] * x[j] + g[G_MINVO + 4 * i + j] * wo[j]
+        r[i] = acc
+
+
+@numba.njit(cache=True)
+def general(x, jac, dc, g, n):
+    """Add the extensions' generalized forces to n (4), which holds eq. (4)'s damping of x (8)."""
+    dt = x.dtype
+    n[1] -= g[G_R_O] * g[G_MU] * np.tanh(x[5] / g[G_EPS])
+    kappa = g[G_KAPPA]
+    if kappa != 0:
+        r = np.empty(4, dtype=dt)
+        xdd = np.empty(6, dtype=dt)
+        _exact_remainder(x, jac, dc, g, r, xdd)
+        for i in range(4):
+            acc = 0.0 * kappa
+            for j in range(4):
+                acc += g[G_M + 4 * i + j] * r[j]
+            n[i] += kappa * acc
+
+
+@numba.njit(cache=True)
+def _exact_output(x, qdd, g, c_mb, bias, y):
+    """The exact IMU outputs y (6) of the state x (8) moving with the accelerations qdd (4)."""
+    dt = x.dtype
+    p = g[G_P:G_FC]
+    xx, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
+    # the kinematics, then the dependent accelerations from A x'' + a = 0
+    state_kinematics(x, p, xx, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+    xdd = np.zeros(6, dtype=dt)
+    for k in range(4):
+        xdd[1 + k] = qdd[k]
+    A2 = np.empty((2, 2), dtype=dt)
+    rhs = np.empty(2, dtype=dt)
+    for n_ in range(2):
+        J = JP if n_ == 0 else JQ
+        dJ = dJP if n_ == 0 else dJQ
+        arm = np.empty(3, dtype=dt)
+        for i in range(3):
+            arm[i] = Pp[i] if n_ == 0 else Qp[i]
+        arm[1] += p[1] if n_ == 0 else -p[1]
+        v2 = 0.0 * p[0]
+        ad = 0.0 * p[0]
+        for i in range(3):
+            vi = 0.0 * p[0]
+            for k in range(6):
+                vi += J[i, k] * xd[k]
+            v2 += vi * vi
+            ad += arm[i] * dJ[i]
+        acc = v2 + ad
+        for k in range(1, 5):
+            for i in range(3):
+                acc += arm[i] * J[i, k] * xdd[k]
+        rhs[n_] = -acc
+        for col in range(2):
+            k = 0 if col == 0 else 5
+            s_ = 0.0 * p[0]
+            for i in range(3):
+                s_ += arm[i] * J[i, k]
+            A2[n_, col] = s_
+    _solve(A2, rhs)
+    xdd[0] = rhs[0]
+    xdd[5] = rhs[1]
+    kp = np.empty(2, dtype=dt)
+    kp[0] = p[0]
+    kp[1] = p[1]
+    O = np.empty(3, dtype=dt)
+    JO = np.empty((3, 6), dtype=dt)
+    dJO = np.empty(3, dtype=dt)
+    exact_kinematics(xx, xd, kp, O, JO, dJO, R, Jw, dJw)
+    rho = np.empty(3, dtype=dt)
+    rho[0] = p[13]
+    rho[1] = p[14]
+    rho[2] = p[15]
+    JI = np.empty((3, 6), dtype=dt)
+    dJI = np.empty(3, dtype=dt)
+    _point(rho, R, JO, dJO, Jw, dJw, w, JI, dJI)
+    aI = np.empty(3, dtype=dt)
+    for i in range(3):
+        acc = dJI[i]
+        for k in range(6):
+            acc += JI[i, k] * xdd[k]
+        aI[i] = acc
+    aI[2] -= p[4]
+    fb = np.zeros(3, dtype=dt)
+    for i in range(3):
+        for j in range(3):
+            fb[i] += R[j, i] * aI[j]
+    for i in range(3):
+        acc_w = bias[i]
+        acc_f = bias[3 + i]
+        for j in range(3):
+            acc_w += c_mb[i, j] * w[j]
+            acc_f += c_mb[i, j] * fb[j]
+        y[i] = acc_w
+        y[3 + i] = acc_f
+
+
+@numba.njit(cache=True)
+def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g):
+    """Eq. (6) with the extensions' forces and the exact output remainder, for states xs (K, N, 8);
+    batch member b reads trajectory member[b]; per member as station.model.equations.observe, and g
+    (B, G_LEN). ns (K, N, 4): the generalized forces at the states if known (from the propagation),
+    else an array of shape (0, 0, 4): they are computed. Returns y (B, N, 6) in F_M [rad/s, m/s^2]."""
+    nb = member.shape[0]
+    n_s = xs.shape[1]
+    dt = xs.dtype
+    y = np.empty((nb, n_s, 6), dtype=dt)
+    w = np.empty(4, dtype=dt)
+    qdd = np.empty(4, dtype=dt)
+    ob = np.empty(3, dtype=dt)
+    fb = np.empty(3, dtype=dt)
+    ye = np.empty(6, dtype=dt)
+    known = ns.shape[0] > 0
+    for b in range(nb):
+        kappa = g[b, G_KAPPA]
+        for n in range(n_s):
+            x = xs[member[b], n]
+            if known:
+                for k in range(4):
+                    w[k] = ns[member[b], n, k]
+            else:
+                damping(x, jac[b], dc[b], w)
+                general(x, jac[b], dc[b], g[b], w)
+            observe_sample(x, w, A[b], Minv[b], pos[b], R_l[b], c_mb[b], bias[b], R_o[b], grav, qdd, ob, fb, y[b, n])
+            if kappa != 0:
+                _exact_output(x, qdd, g[b], c_mb[b], bias[b], ye)
+                # y_exact - y_lin,R_o: the lateral term of eq. (6) with R_o in place of R_l
+                dl = (R_o[b] - R_l[b]) * qdd[1]
+                for i in range(3):
+                    y[b, n, i] += kappa * (ye[i] - y[b, n, i])
+                    y[b, n, 3 + i] += kappa * (ye[3 + i] - y[b, n, 3 + i] + c_mb[b, i, 1] * dl)
+    return y

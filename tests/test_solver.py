@@ -1,0 +1,274 @@
+"""station.estimation.solver: the coloured-residual bounds, the SVD's dropped directions, bounds
+clipping and the Levenberg-Marquardt fallback of the modified Gauss-Newton iterations."""
+from __future__ import annotations
+
+import functools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import station.estimation.solver as solver
+from station.errors import FitError
+from station.estimation import FitOptions, Problem, fit
+from station.estimation.start import start_parameters
+from station.io.presets import load_preset, preset_truth
+from station.model import VARIANTS, get_variant
+from station.model.contract import batch
+from station.model.linear import LinearModel
+from station.params import Parameter, ParameterSet
+from station.series import ImuSeries
+from station.simulation import truth_parameters
+
+INERTIA = ("r", "e", "Iy_B", "Iz_B", "Iyz_B")
+
+
+def rms_band(n: int) -> np.ndarray:
+    """Two-sided 99.9 % band of RMS(z) over n independent z ~ N(0, 1): n RMS^2 ~ chi^2(n)."""
+    return np.sqrt(stats.chi2.ppf([0.0005, 0.9995], n) / n)
+
+
+# --- coloured residuals ---------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=1)
+def noise_free_beaver():
+    """(rig, truth, t, y): the estimator's own model of the Beaver swing, 30 s at 20 samples/s, no
+    filter, no noise, no quantisation, so that the only error in a fit is the noise added to it."""
+    rig = load_preset("beaver")
+    truth = preset_truth("beaver")
+    t = np.arange(600) / 20.0
+    y = np.real(get_variant("linear").outputs(batch(truth_parameters(rig, truth).values()), t, rig)[0])
+    return rig, truth, t, y
+
+
+def ar1(rng: np.random.Generator, shape: tuple[int, int], phi: float) -> np.ndarray:
+    """Unit-variance stationary AR(1) noise x_k = phi x_(k-1) + sqrt(1 - phi^2) w_k along axis 0."""
+    w = rng.standard_normal(shape)
+    x = np.empty(shape)
+    x[0] = w[0]
+    for k in range(1, shape[0]):
+        x[k] = phi * x[k - 1] + np.sqrt(1.0 - phi ** 2) * w[k]
+    return x
+
+
+NOISE = 0.3
+"""Noise std in resolutions: small enough that e stays well away from zero (|e| > 5 corrected
+sigma), where the linearised bounds hold. At one resolution of this coloured noise e lands within
+3 sigma of zero in about 1 seed in 10, and Iz_B then misses by up to 16 corrected sigma: the
+nonlinearity that WeakLinearisation reports, not a failure of the colour correction."""
+
+
+def noisy_fits(phi: float, seeds: range):
+    """z = error/sigma and error/sigma_corrected of the inertia parameters (seeds x 5), and every free
+    parameter's sigma_corrected/sigma, for fits of the model outputs plus AR(1) noise of NOISE
+    resolutions per channel."""
+    rig, truth, t, y = noise_free_beaver()
+    res = np.asarray(rig.resolution)
+    z, zc, ratio = [], [], []
+    for seed in seeds:
+        r = fit(ImuSeries(t, y + NOISE * res * ar1(np.random.default_rng(seed), y.shape, phi)), rig)
+        assert r.converged, (seed, r.reason)
+        err = {n: r.params[n].value - truth.values[n] for n in INERTIA}
+        z.append([err[n] / r.sigma[n] for n in INERTIA])
+        zc.append([err[n] / r.sigma_corrected[n] for n in INERTIA])
+        ratio += [r.sigma_corrected[n] / r.sigma[n] for n in r.sigma]
+    return np.array(z), np.array(zc), np.array(ratio)
+
+
+def pooled_rms(z: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(z ** 2)))
+
+
+def test_coloured_noise_makes_the_cramer_rao_bound_optimistic_and_the_correction_honest():
+    """Measurement noise with a correlation time of 5 samples (AR(1), phi = exp(-1/5) = 0.82, NOISE
+    resolutions per channel) on the model's own outputs, 40 seeds.
+
+    Acceptance: the pooled RMS of z over the 5 inertia parameters and n = 40 seeds against the
+    two-sided 99.9 % band of honest bounds, sqrt(chi2.ppf([0.0005, 0.9995], n) / n) = [0.65, 1.38].
+    A seed's 5 z are correlated (r~Iy_B, e~Iz_B), but E[z^2] = 1 for each, so the pooled mean square
+    still has mean 1 and a variance no larger than that of one z^2 per seed: the chi^2(n) band of
+    one parameter is a conservative band for the pool.
+    - Cramer-Rao: the swing's modes (0.14-0.5 Hz) sit where this noise's spectrum is 6 to 10 times
+      its white level, so the bound is 2.5 to 3 times too small: RMS z far above the band
+      (measured 3.16; median sigma_corrected / sigma 2.59).
+    - Corrected: inside the band (measured 1.20; per parameter 1.05-1.44, Iyz_B the largest). It
+      sits above 1 by construction: the lag window (Bartlett weights up to L = 4 x the first lag
+      under 2/sqrt(N), L ~ 50 of N = 600 here) cuts and tapers the autocorrelation (~5 % on
+      sigma), and the residual autocorrelation is biased low by what the fit takes out of the noise
+      (the biases take its mean: ~(2L + 1)/N of the low-frequency power, ~9 % on sigma).
+    """
+    n = 40
+    z, zc, ratio = noisy_fits(np.exp(-1.0 / 5.0), range(n))
+    band = rms_band(n)
+    assert pooled_rms(z) > band[1], pooled_rms(z)
+    assert band[0] <= pooled_rms(zc) <= band[1], (pooled_rms(zc), band)
+    assert np.median(ratio) > 2.0, np.median(ratio)
+
+
+def test_white_noise_leaves_the_corrected_bound_nearly_unchanged():
+    """White noise (phi = 0), same amplitude, 15 seeds: sigma_corrected / sigma stays near 1.
+
+    The residual autocorrelation of white noise at lags 1..L is sampling noise of sd 1/sqrt(N) =
+    0.04 (N = 600); with L = 4 (the usual window here) the Bartlett-weighted sum moves the variance
+    by sd ~0.09 per channel, sigma by ~0.045: median within 5 % of 1 (measured 0.98), every ratio
+    within [0.75, 1.33] (measured 0.83-1.16 over 26 parameters x 15 seeds), and both bounds honest
+    (pooled RMS z in the 99.9 % band [0.46, 1.63], as in the coloured test; measured 1.02, 1.06).
+    """
+    n = 15
+    z, zc, ratio = noisy_fits(0.0, range(n))
+    assert 0.95 <= np.median(ratio) <= 1.05, np.median(ratio)
+    assert 0.75 <= ratio.min() and ratio.max() <= 1.33, (ratio.min(), ratio.max())
+    band = rms_band(n)
+    for zz in (z, zc):
+        assert band[0] <= pooled_rms(zz) <= band[1], (pooled_rms(zz), band)
+
+
+# --- dropped directions ---------------------------------------------------------------------------
+
+class TwinBias(LinearModel):
+    """The linear model with a second r-gyro bias, bias_r_twin, added to bias_r: the two are
+    exactly indistinguishable (identical sensitivities), only their sum is determined."""
+
+    name = "test-twin-bias"
+
+    def default_parameters(self, rig):
+        ps = super().default_parameters(rig)
+        return ParameterSet([*ps, Parameter("bias_r_twin", 0.0, "rad/s", description="duplicates bias_r")])
+
+    @staticmethod
+    def _merged(values):
+        v = dict(values)
+        v["bias_r"] = v["bias_r"] + v.pop("bias_r_twin")
+        return v
+
+    def outputs(self, values, t, rig, grid=None):
+        return super().outputs(self._merged(values), t, rig, grid)
+
+    def sensitivities(self, values, free, t, rig, grid=None):
+        inner = [n for n in free if n != "bias_r_twin"]
+        if "bias_r_twin" in free and "bias_r" not in inner:
+            inner.append("bias_r")
+        y0, S = super().sensitivities(self._merged(values), inner, t, rig, grid)
+        return y0, np.stack([S[inner.index("bias_r" if n == "bias_r_twin" else n)] for n in free])
+
+
+def test_indistinguishable_parameters_are_reported_as_a_dropped_combination(beaver, monkeypatch):
+    """Two free parameters with the same effect: the SVD drops their difference, reports it by name
+    with its (zero) singular value, and the fit converges to the fit without the duplicate."""
+    monkeypatch.setitem(VARIANTS, TwinBias.name, TwinBias)
+    rig, truth, series = beaver
+    res = fit(series, rig, model=TwinBias.name)
+    plain = fit(series, rig)
+    assert res.converged, res.reason
+
+    (dropped,) = res.identifiability.dropped
+    assert dropped.singular_value < FitOptions().svd_threshold
+    (a, ca), (b, cb) = dropped.leading(k=3, floor=1e-6)
+    assert {a, b} == {"bias_r", "bias_r_twin"}
+    assert ca == pytest.approx(-cb, abs=1e-9) and abs(ca) == pytest.approx(2 ** -0.5, abs=1e-9)
+    assert not plain.identifiability.dropped
+
+    # what the data determine is estimated as without the duplicate: the sum, and everything else
+    both = res.params["bias_r"].value + res.params["bias_r_twin"].value
+    assert abs(both - plain.params["bias_r"].value) < 1e-3 * plain.sigma["bias_r"]
+    for n in INERTIA + ("R_l", "x_M", "z_M"):
+        assert abs(res.params[n].value - plain.params[n].value) < 1e-3 * plain.sigma[n], n
+        assert res.sigma[n] == pytest.approx(plain.sigma[n], rel=1e-6), n
+
+
+# --- bounds and the line search -------------------------------------------------------------------
+
+class StepSpy:
+    """Wraps solver._steps to record every candidate step it offers, one list per iteration."""
+
+    def __init__(self, monkeypatch):
+        self.offered: list[list[np.ndarray]] = []
+        real = solver._steps
+
+        def spy(dec, g):
+            cands: list[np.ndarray] = []
+            self.offered.append(cands)
+            for cand in real(dec, g):
+                cands.append(np.array(cand, copy=True))
+                yield cand
+
+        monkeypatch.setattr(solver, "_steps", spy)
+
+    def accepted(self, res, ps: ParameterSet) -> list[int]:
+        """The candidate each accepted iteration took (0: full Gauss-Newton, 1: half, 2+: LM): the
+        one whose clipped step reproduces the next iterate exactly."""
+        free = list(res.history[0].values)
+        lo, hi = (np.array([ps[n].bounds[i] for n in free]) for i in (0, 1))
+        taken = []
+        for i in range(len(res.history) - 1):
+            old = np.array([res.history[i].values[n] for n in free])
+            new = np.array([res.history[i + 1].values[n] for n in free])
+            match = [k for k, c in enumerate(self.offered[i]) if np.array_equal(np.clip(old + c, lo, hi), new)]
+            assert len(match) == 1, (i, match)
+            taken.append(match[0])
+        return taken
+
+    def full_step(self, res, i: int) -> dict[str, float]:
+        """Iterate i plus the full Gauss-Newton step offered there, unclipped, by name."""
+        free = list(res.history[0].values)
+        return {n: res.history[i].values[n] + self.offered[i][0][k] for k, n in enumerate(free)}
+
+
+def assert_within_bounds(res, ps: ParameterSet) -> None:
+    for i, it in enumerate(res.history):
+        for n, x in it.values.items():
+            lo, hi = ps[n].bounds
+            assert lo <= x <= hi, (i, n, x, (lo, hi))
+
+
+def test_an_iterate_never_leaves_a_parameter_s_bounds(beaver, monkeypatch):
+    """Iyz_B bounded to [26, inf) kg m^2, started at 26.5; its estimate is 25.4 +- 0.15 without the
+    bound, so the first full Gauss-Newton step crosses 26: clipped there, the iterates stay on or
+    inside the bound and the fit converges on it."""
+    rig, truth, series = beaver
+    spy = StepSpy(monkeypatch)
+    start = start_parameters(get_variant("linear"), rig, series)
+    ps = ParameterSet(replace(p, value=26.5, bounds=(26.0, np.inf)) if p.name == "Iyz_B" else p for p in start)
+    res = fit(series, rig, params=ps)
+    assert spy.full_step(res, 0)["Iyz_B"] < 26.0
+    assert_within_bounds(res, ps)
+    assert res.history[1].values["Iyz_B"] == 26.0
+    assert res.converged and res.params["Iyz_B"].value == 26.0
+
+
+def test_levenberg_marquardt_steps_rescue_a_start_far_from_the_optimum(beaver, monkeypatch):
+    """Iy_B started at a fifth of the truth (the pitch mode about sqrt(5) times too fast): the full
+    and half Gauss-Newton steps increase the cost, a Levenberg-Marquardt step is taken, and the fit
+    reaches the optimum found from the usual start values. On the way a full step would take Iy_B
+    below its bound 0: no iterate does."""
+    rig, truth, series = beaver
+    ref = fit(series, rig)
+    spy = StepSpy(monkeypatch)
+    mdl = get_variant("linear")
+    ps = start_parameters(mdl, rig, series).with_values({"Iy_B": 0.2 * truth.values["Iy_B"]})
+    res = fit(series, rig, params=ps)
+    taken = spy.accepted(res, ps)
+    assert taken[0] >= 2, taken
+
+    # the rejected candidates of the first iteration, evaluated independently of the solver
+    prob = Problem(mdl, series, rig)
+    j0 = res.history[0].cost
+    for cand in spy.offered[0][:2]:
+        vals = ps.values()
+        vals.update({n: np.clip(x + c, *ps[n].bounds)
+                     for (n, x), c in zip(res.history[0].values.items(), cand)})
+        try:
+            y, _ = prob.evaluate(vals, [], sens=False)
+        except FitError:  # a diverged response is rejected too
+            continue
+        assert prob.cost(prob.residuals(y)) >= j0
+
+    assert res.converged, res.reason
+    assert res.history[-1].cost == pytest.approx(ref.history[-1].cost, abs=1e-3)  # [nats]
+    for n in INERTIA:
+        assert abs(res.params[n].value - ref.params[n].value) < 0.01 * ref.sigma[n], n
+    for n in ("r", "Iy_B", "Iz_B"):
+        assert abs(res.params[n].value - truth.values[n]) < 3.0 * res.sigma[n], n
+    assert any(spy.full_step(res, i)["Iy_B"] < 0.0 for i in range(len(taken)))
+    assert_within_bounds(res, ps)
