@@ -3,6 +3,8 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from ._cache import configure as _configure_cache
+from ._runtime import configure as _configure_cache
+from ._runtime import limit_blas as _limit_blas
 
 _configure_cache()
+_limit_blas()

@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 # package -> the project packages it may import (besides itself). "station.<leaf>" names the shared
 # value modules at the top of the package.
-VALUES = {"station", "station._cache", "station.constants", "station.errors", "station.params", "station.frames",
+VALUES = {"station", "station._runtime", "station.constants", "station.errors", "station.params", "station.frames",
           "station.series", "station.rig"}
 ALLOWED: dict[str, set[str]] = {
     "values": VALUES,
@@ -38,7 +38,7 @@ ALLOWED: dict[str, set[str]] = {
                              "station.swings", "station.simulation", "station.live", "station.model",
                              "station.diagnosis", "drivers"},
     "drivers": set(),
-    "infrastructure": set(),   # station._cache: where numba keeps the kernels (reads the sources' bytes)
+    "infrastructure": set(),   # station._runtime: numba's kernel cache (reads the sources' bytes), BLAS threads
 }
 CORE = ("values", "station.swings", "station.model", "station.simulation", "station.estimation",
         "station.report", "station.diagnosis")
@@ -102,7 +102,7 @@ def _project(mod: str) -> str | None:
 def _layer(name: str) -> str:
     if name == "drivers" or name.startswith("drivers."):
         return "drivers"
-    if name == "station._cache":
+    if name == "station._runtime":
         return "infrastructure"
     if name in VALUES:
         return "values"

@@ -108,7 +108,11 @@ def test_fit_json_shape(capsys, recording):
     code, out, err = run(capsys, "fit", str(recording), "--json")
     assert code == 0, err
     obj = json.loads(out)
-    assert obj["converged"] is True and obj["model"] == "linear"
+    # the default model: exact kinematics, and the arms the rig file weighs
+    assert obj["converged"] is True and obj["model"] == "linear+nonlinear-kinematics+arm-dynamics"
+    assert obj["model_mismatch"] is None
+    assert obj["parameters"]["arm_mass"] == {"value": 15.0, "sigma": None, "sigma_corrected": None, "unit": "kg",
+                                             "status": "fixed"}
     names = {"r", "e", "Iy_B", "Iz_B", "Iyz_B", "psi_M", "theta_M", "phi_M", "x_M", "y_M", "z_M", "R_l",
              "bias_p", "bias_q", "bias_r"}
     assert names <= set(obj["parameters"])
@@ -138,8 +142,8 @@ def test_import_round_trip_and_fit_latest(tmp_path, capsys, monkeypatch, rig_fil
     monkeypatch.chdir(tmp_path)
     from station.io.presets import load_preset
     from station.io.presets import preset_truth
-    from station.simulation import simulate
-    s = simulate(load_preset("beaver"), preset_truth("beaver"), seed=4, seconds=20)
+    from station.simulation.exact import simulate_exact
+    s = simulate_exact(load_preset("beaver"), preset_truth("beaver"), {"arm-dynamics": None}, seed=4, seconds=20)
     rows = "\n".join(",".join(f"{v:.9g}" for v in (ta, *y)) for ta, y in zip(s.t_acq, s.y))
     csv = write_csv(tmp_path, "Time,p,q,r,ax,ay,az\n" + rows + "\n", "swing.csv")
     # time in ms under another name, q in deg/s
@@ -175,9 +179,9 @@ def test_fit_one_swing_of_a_recording_with_a_quiet_start(tmp_path, capsys):
     from station.io.presets import load_preset
     from station.series import ImuSeries
     from station.io.presets import preset_truth
-    from station.simulation import simulate
+    from station.simulation.exact import simulate_exact
     rig, truth = load_preset("beaver"), preset_truth("beaver")
-    s = simulate(rig, truth, seed=9, seconds=40)
+    s = simulate_exact(rig, truth, {"arm-dynamics": None}, seed=9, seconds=40)
     rng = np.random.default_rng(9)
     n0 = 160
     rest = np.tile([2e-4, -1e-4, 5e-5, 0.0, 0.0, -9.80665], (n0, 1))  # at rest: biases and gravity

@@ -6,8 +6,10 @@ change (commit e05ef2d): the 20 seeds of the honesty study, the seed-0 swing gyr
 the tests allow 1e-12 relative so that another BLAS build's last-bit rounding does not fail them,
 while any change of the arithmetic (an equation, a step, a start value) does.
 
-tests/golden/fit-beaver-seed0.json is `station fit --json` of `station simulate` (the preset's
-default seed): every key and string equal, every number within 1e-12 relative.
+tests/golden/fit-beaver-seed0.json is `station fit --model linear --json` of `station simulate
+--physics linear` (the preset's default seed): every key and string equal, every number within 1e-12
+relative. (The file was written before the architecture change; since then the JSON gained the
+keys "identifiability" and "model_mismatch", which the test checks are there and otherwise ignores.)
 """
 from __future__ import annotations
 
@@ -69,8 +71,15 @@ def test_real_data_fits_as_before(axis, run):
     assert_fit_equals(tr.yaw_fit(series, rig, axis), FITS[f"real-{axis}-{run}"], f"{axis} run {run}")
 
 
+ADDED = ("identifiability", "model_mismatch")
+"""Keys `fit --json` gained after the golden file was written (additions, not changes)."""
+
+
 def _same(got, want, path="$"):
     if isinstance(want, dict):
+        if path == "$":
+            assert all(k in got for k in ADDED), path
+            got = {k: v for k, v in got.items() if k not in ADDED}
         assert isinstance(got, dict) and list(got) == list(want), (path, sorted(set(got) ^ set(want)))
         for k in want:
             if k != "software_version":
@@ -87,8 +96,8 @@ def _same(got, want, path="$"):
 
 def test_station_fit_json_is_unchanged(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert main(["simulate", "-o", "sw.mcap"]) == 0
+    assert main(["simulate", "--physics", "linear", "-o", "sw.mcap"]) == 0
     capsys.readouterr()
-    assert main(["fit", "sw.mcap", "--json"]) == 0
+    assert main(["fit", "sw.mcap", "--model", "linear", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     _same(got, json.loads((GOLDEN / "fit-beaver-seed0.json").read_text()))

@@ -15,8 +15,8 @@ from .identifiability import CorrelatedPair, DroppedDirection, Identifiability, 
 from .problem import Problem, check_series
 from .result import FitResult, Iteration, LabelledMatrix
 from .solver import FitOptions
-from .workflow import Selection, fit_swing, select
+from .workflow import Mismatch, Selection, default_model, fit_swing, mismatch, select
 
 __all__ = ["CorrelatedPair", "DroppedDirection", "FitOptions", "FitResult", "Identifiability", "Iteration",
            "LabelledMatrix", "Problem", "Selection", "WeakLinearisation", "check_series", "fit", "fit_joint",
-           "fit_swing", "select"]
+           "fit_swing", "select", "Mismatch", "default_model", "mismatch"]

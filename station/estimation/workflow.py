@@ -9,11 +9,13 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..errors import StationError
 from ..model import get_variant
 from ..params import FIXED, FREE, ParameterSet
 from ..rig import Rig
-from ..series import ImuSeries
+from ..series import CHANNELS, ImuSeries
 from ..swings import detect_swings
 from .problem import check_series
 from .result import FitResult, Iteration
@@ -36,6 +38,40 @@ class Selection:
     swing: int | None = None
     swings_found: int | None = None
     note: str | None = None
+
+
+MISMATCH_RATIO = 3.0
+"""A channel whose residual RMS exceeds this many resolutions is not explained by the model: white
+noise of one resolution plus quantisation gives ~1.05, the linear model on an ordinary push ~30,
+a deg/s log declared rad/s ~1000."""
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """The channel whose residuals the model explains worst: RMS [its unit], resolution, their ratio."""
+
+    channel: str
+    rms: float
+    resolution: float
+    ratio: float
+    limit: float = MISMATCH_RATIO
+
+    def text(self) -> str:
+        return (f"the model does not explain the data: the {self.channel} residual is {self.ratio:.1f} times "
+                f"its resolution (more than {self.limit:g})")
+
+
+def mismatch(result: FitResult, rig: Rig, limit: float = MISMATCH_RATIO) -> Mismatch | None:
+    """The worst channel if its residual RMS exceeds `limit` resolutions, else None."""
+    worst = None
+    for j, c in enumerate(CHANNELS):
+        rms = result.residual_rms.get(c, float("nan"))
+        if not np.isfinite(rms):
+            continue
+        ratio = rms / rig.resolution[j]
+        if ratio > limit and (worst is None or ratio > worst.ratio):
+            worst = Mismatch(c, float(rms), float(rig.resolution[j]), float(ratio), limit)
+    return worst
 
 
 def default_model(rig: Rig) -> str:

@@ -44,8 +44,17 @@ def preset_truth(name: str = "beaver") -> "Truth":
     return load_truth(path)
 
 
-def simulate_preset(name: str = "beaver", seconds: float = 30.0, seed: int = 0) -> tuple[Rig, "ImuSeries"]:
-    """The built-in preset's rig and a simulated swing of `seconds` [s] with noise seed `seed`."""
+def simulate_preset(name: str = "beaver", seconds: float = 30.0, seed: int = 0,
+                    physics: str = "exact") -> tuple[Rig, "ImuSeries"]:
+    """The built-in preset's rig and a simulated swing of `seconds` [s] with noise seed `seed`.
+
+    physics : "exact" (the rig's nonlinear equations, the rig file's arms swinging) or "linear"
+    """
     from ..simulation import simulate
+    from ..simulation.exact import simulate_exact
     rig = load_preset(name)
-    return rig, simulate(rig, preset_truth(name), seed=seed, seconds=seconds)
+    truth = preset_truth(name)
+    if physics == "linear":
+        return rig, simulate(rig, truth, seed=seed, seconds=seconds)
+    effects = {"arm-dynamics": None} if rig.arm_mass else {}
+    return rig, simulate_exact(rig, truth, effects, seed=seed, seconds=seconds)

@@ -25,7 +25,7 @@ from typing import Any
 
 from .. import __version__
 from ..errors import RecordingError
-from ..estimation import FitResult
+from ..estimation import FitResult, mismatch
 from ..estimation.derived import derived_angles, finite_or_none as _num
 from ..params import FREE
 from ..rig import Rig
@@ -45,7 +45,9 @@ def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
     {"converged", "iterations", "model", "reason", "warnings",
      "parameters": {NAME: {"value", "sigma", "sigma_corrected", "unit", "status"}},
      "residual_rms": {CHANNEL: value},
-     "identifiability": {"unaffected", "correlated", "correlation_threshold", "dropped", "weak"}}
+     "identifiability": {"unaffected", "correlated", "correlation_threshold", "dropped", "weak"},
+     "model_mismatch": null, or {"channel", "ratio", "limit", "text"}: residuals far above the
+        resolution (station.estimation.workflow.mismatch; `station fit` then exits with code 4)}
 
     Every parameter of result.params is listed (SI; fixed and excluded ones with sigma null), then
     the derived psi_M, theta_M, phi_M [deg] with status "derived".
@@ -71,6 +73,8 @@ def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
         "parameters": params,
         "residual_rms": {ch: _num(v) for ch, v in result.residual_rms.items()},
         "identifiability": result.identifiability.to_json(),
+        "model_mismatch": None if (mm := mismatch(result, rig)) is None else {
+            "channel": mm.channel, "ratio": mm.ratio, "limit": mm.limit, "text": mm.text()},
     }
 
 

@@ -46,12 +46,12 @@ class Pipeline:
     detector : the swing detector
     viz : a station.viz.Viz (mode "off" for none)
     fits_out : where to write the .fits.json; None: nowhere
-    model : estimator model variant
+    model : estimator model variant (default: station.estimation.default_model of the rig)
     """
 
     def __init__(self, rig: Rig, writer: RecordingWriter | None, detector: SwingDetector, viz,
                  fits_out: Path | None, status: StatusLine, results: IO[str] | None,
-                 model: str = "linear", latency_log: list[float] | None = None) -> None:
+                 model: str | None = None, latency_log: list[float] | None = None) -> None:
         self.rig = rig
         self.writer = writer
         self.detector = detector
@@ -59,7 +59,8 @@ class Pipeline:
         self.fits_out = fits_out
         self.status = status
         self.results = results
-        self.model = model
+        from ..estimation import default_model
+        self.model = model or default_model(rig)
         self.latency_log = latency_log
         self.samples = 0
         self.rejected = 0

@@ -96,7 +96,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
              rerun_mode: str = "off", rerun_target: str | None = None,
              status_stream: IO[str] | None | str = "stderr", result_stream: IO[str] | None | str = "stdout",
              stop_event: threading.Event | None = None, enter_events: queue.Queue | None = None,
-             detector_options: DetectorOptions | None = None, model: str = "linear",
+             detector_options: DetectorOptions | None = None, model: str | None = None,
              latency_log: list[float] | None = None,
              on_ready: Callable[[], None] | None = None,
              silence_timeout: float = SILENCE_TIMEOUT) -> LiveSummary:
@@ -249,7 +249,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
 def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mode: str = "off",
                rerun_target: str | None = None, *, fits_out: str | Path | None = None,
                marks: Iterable[float] | None = None, swing_seconds: float | None = None,
-               detector_options: DetectorOptions | None = None, model: str = "linear",
+               detector_options: DetectorOptions | None = None, model: str | None = None,
                status_stream: IO[str] | None | str = "stderr", result_stream: IO[str] | None | str = "stdout",
                stop_event: threading.Event | None = None) -> LiveSummary:
     """Run a recording's samples through the live pipeline; the same swings and fits as live.

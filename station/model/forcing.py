@@ -77,21 +77,36 @@ def _exact_remainder(x, jac, dc, g, r, xdd):
         r[i] = acc
 
 
-@numba.njit(cache=True)
-def general(x, jac, dc, g, n):
-    """Add the extensions' generalized forces to n (4), which holds eq. (4)'s damping of x (8)."""
-    dt = x.dtype
+@numba.njit(cache=True, nogil=True)
+def remainder(x, jac, dc, g, r):
+    """r (4) = q''_exact(x) - q''_lin,R_o(x) if kappa != 0 (else zeros): the exact remainder."""
+    if g[G_KAPPA] != 0:
+        xdd = np.empty(6, dtype=x.dtype)
+        _exact_remainder(x, jac, dc, g, r, xdd)
+    else:
+        for i in range(4):
+            r[i] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def general_with(x, g, r, n):
+    """Add the friction at x (8) and kappa M r (the remainder r given) to n (4)."""
     n[1] -= g[G_R_O] * g[G_MU] * np.tanh(x[5] / g[G_EPS])
     kappa = g[G_KAPPA]
     if kappa != 0:
-        r = np.empty(4, dtype=dt)
-        xdd = np.empty(6, dtype=dt)
-        _exact_remainder(x, jac, dc, g, r, xdd)
         for i in range(4):
             acc = 0.0 * kappa
             for j in range(4):
                 acc += g[G_M + 4 * i + j] * r[j]
             n[i] += kappa * acc
+
+
+@numba.njit(cache=True, nogil=True)
+def general(x, jac, dc, g, n):
+    """Add the extensions' generalized forces to n (4), which holds eq. (4)'s damping of x (8)."""
+    r = np.empty(4, dtype=x.dtype)
+    remainder(x, jac, dc, g, r)
+    general_with(x, g, r, n)
 
 
 @numba.njit(cache=True)
@@ -171,7 +186,7 @@ def _exact_output(x, qdd, g, c_mb, bias, y):
         y[3 + i] = acc_f
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g):
     """Eq. (6) with the extensions' forces and the exact output remainder, for states xs (K, N, 8);
     batch member b reads trajectory member[b]; per member as station.model.equations.observe, and g
@@ -181,13 +196,13 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
     n_s = xs.shape[1]
     dt = xs.dtype
     y = np.empty((nb, n_s, 6), dtype=dt)
-    w = np.empty(4, dtype=dt)
-    qdd = np.empty(4, dtype=dt)
-    ob = np.empty(3, dtype=dt)
-    fb = np.empty(3, dtype=dt)
-    ye = np.empty(6, dtype=dt)
     known = ns.shape[0] > 0
-    for b in range(nb):
+    for b in numba.prange(nb):
+        w = np.empty(4, dtype=dt)
+        qdd = np.empty(4, dtype=dt)
+        ob = np.empty(3, dtype=dt)
+        fb = np.empty(3, dtype=dt)
+        ye = np.empty(6, dtype=dt)
         kappa = g[b, G_KAPPA]
         for n in range(n_s):
             x = xs[member[b], n]

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from .equations import damping
-from .forcing import general
+from .forcing import general_with, remainder
 
 
 @dataclass(frozen=True)
@@ -98,31 +98,36 @@ def _etd3_close(base, gam2, gam3, wm, w, wn, first, out):
         out[i] = acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
     """Third-order exponential multistep predictor-corrector (ETD3).
 
     The forcing w is interpolated quadratically through w_{n-1}, w_n, w_{n+1}:
         x_{n+1} = Phi x_n + Gam1 w_n + Gam2 (w_{n+1} - w_{n-1})/2 + Gam3 (w_{n+1} - 2 w_n + w_{n-1})
     with Gam_k = h phi_k(F h) G; the predictor takes w_{n+1} ~ 2 w_n - w_{n-1}; the first step is ETD2.
-    w is eq. (4)'s damping, plus the extensions' forces (station.model.forcing.general) when gx
-    (B, G_LEN) has columns (the linear model passes gx of shape (B, 0)).
+    w is eq. (4)'s damping, plus the extensions' forces (station.model.forcing) when gx (B, G_LEN)
+    has columns (the linear model passes gx of shape (B, 0)). Their exact remainder, the costly part,
+    is evaluated once a step, at the predicted state, and kept for the next step's start (PEC for the
+    remainder alone: the corrected state differs from the predicted by O(h^3)).
     """
     more = gx.shape[1] > 0
     nb = x0.shape[0]
-    for b in range(nb):
+    for b in numba.prange(nb):
         x = np.empty(8, dtype=np.complex128)
         xp = np.empty(8, dtype=np.complex128)
         base = np.empty(8, dtype=np.complex128)
         w = np.empty(4, dtype=np.complex128)
         wm = np.empty(4, dtype=np.complex128)
         wp = np.empty(4, dtype=np.complex128)
+        rem = np.zeros(4, dtype=np.complex128)
         for i in range(8):
             x[i] = x0[b, i]
+        if more:
+            remainder(x, jac[b], dc[b], gx[b], rem)
         for n in range(n_steps + 1):
             damping(x, jac[b], dc[b], w)
             if more:
-                general(x, jac[b], dc[b], gx[b], w)
+                general_with(x, gx[b], rem, w)
             for i in range(8):
                 xs[b, n, i] = x[i]
             for k in range(4):
@@ -145,7 +150,8 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, xp)   # predictor
             damping(xp, jac[b], dc[b], wp)
             if more:
-                general(xp, jac[b], dc[b], gx[b], wp)
+                remainder(xp, jac[b], dc[b], gx[b], rem)
+                general_with(xp, gx[b], rem, wp)
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, x)    # corrector
             for k in range(4):
                 wm[k] = w[k]

@@ -295,6 +295,7 @@ def simulate_exact(rig: Rig, truth: Truth, effects: Mapping[str, object] | None 
     rng = np.random.default_rng(seed)
     y = instrument.measure(y, np.asarray(rig.resolution), rng, truth.noise_scale, bias=bias)
     t_acq = t_sample * clock
+    t = np.arange(n) / truth.rate if clock == 1.0 else t_acq - rig.filter_delay   # exact sample times
     meta = {"source": "simulation", "physics": "exact", "seed": str(seed),
             "effects": ",".join(f"{k}={v}" for k, v in effects.items())}
-    return ImuSeries(t_acq - rig.filter_delay, y, t_acq, meta)
+    return ImuSeries(t, y, t_acq, meta)

@@ -1,4 +1,12 @@
-"""Where numba keeps the compiled kernels: a directory keyed by the compiled sources' content.
+"""The run-time set-up, once at import: where numba keeps the compiled kernels, and BLAS threads.
+
+BLAS threads. The station's matrices are small (a batch of 20 x 20 exponentials, 40 x 40
+information matrices): with OpenBLAS's default threads one batched `scipy.linalg.expm` of a fit
+took 46 ms instead of 1 ms on this project's 2-core machine, and far worse with the other core
+busy. So the station limits BLAS to STATION_BLAS_THREADS threads (default 1) through threadpoolctl,
+process-wide, when it is imported.
+
+Kernel cache. A directory keyed by the compiled sources' content.
 
 numba's own cache is keyed per source file and does not see a change in another file whose
 function a kernel calls (a kernel compiled against an old `station.model.forcing` would stay), and
@@ -37,6 +45,16 @@ def _writable(d: Path) -> bool:
         return True
     except OSError:
         return False
+
+
+def limit_blas() -> None:
+    """Limit BLAS to STATION_BLAS_THREADS threads (default 1), if threadpoolctl finds the libraries."""
+    try:
+        n = int(os.environ.get("STATION_BLAS_THREADS", "1"))
+    except ValueError:
+        n = 1
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(max(n, 1), user_api="blas")
 
 
 def configure() -> str | None:
