@@ -114,9 +114,10 @@ def _rerun_options(f):
 @click.option("--swing-seconds", type=float, default=None, help="end each swing after this long [s]")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="recording to create (default recordings/<UTC time>-<load condition>.mcap)")
+@click.option("--diagnose", is_flag=True, help="diagnose each swing after its fit (station diagnose)")
 @_rerun_options
 def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_attitude, seconds,
-           swing_seconds, out, rerun_mode, rerun_target):
+           swing_seconds, out, diagnose, rerun_mode, rerun_target):
     """Record swings from the IMU, fitting each swing as it ends."""
     from ..live.session import run_live
 
@@ -141,7 +142,7 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
         summary = run_live(port, rig, driver=driver, baud=baud, out_path=out_path, metadata=metadata,
                            seconds=seconds, swing_seconds=swing_seconds,
                            rerun_mode=_rerun_mode(rerun_mode), rerun_target=rerun_target,
-                           stop_event=stop, enter_events=enter)
+                           stop_event=stop, enter_events=enter, diagnose=diagnose)
     _summary_lines(summary)
     if summary.exit_code:
         click.echo(f"error: {summary.error}", err=True)
@@ -153,8 +154,9 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
 @click.option("--swing-seconds", type=float, default=None, help="as given to the recording run [s]")
 @click.option("--fits-out", type=click.Path(dir_okay=False), default=None,
               help="also write the replay's fits here (the live .fits.json is never touched)")
+@click.option("--diagnose", is_flag=True, help="diagnose each swing after its fit (station diagnose)")
 @_rerun_options
-def replay(file, speed, swing_seconds, fits_out, rerun_mode, rerun_target):
+def replay(file, speed, swing_seconds, fits_out, diagnose, rerun_mode, rerun_target):
     """Run a recording through the live pipeline: the same swings, the same fits."""
     from ..live.session import run_replay
 
@@ -163,7 +165,7 @@ def replay(file, speed, swing_seconds, fits_out, rerun_mode, rerun_target):
     stop = threading.Event()
     with _stop_on_signals(stop):
         summary = run_replay(file, speed, _rerun_mode(rerun_mode), rerun_target, fits_out=fits_out,
-                             swing_seconds=swing_seconds, stop_event=stop)
+                             swing_seconds=swing_seconds, stop_event=stop, diagnose=diagnose)
     _summary_lines(summary)
 
 @cli.command("list")

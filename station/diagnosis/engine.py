@@ -7,6 +7,7 @@ Starting from a fit of the base model (the station's default for the rig, or one
 2. Gross unit errors first: rates logged in deg/s but declared rad/s (or the reverse), specific
    forces in g: each is a refit with the gyro (accelerometer) scale fixed at the unit's factor; a
    unit is named only if its likelihood is better by far more than any hypothesis could be by chance.
+   The diagnosis then stops: the data must be declared in their unit before anything else is tested.
 3. Every hypothesis of station.model.hypotheses not in the model: a score (Lagrange-multiplier) test
    at the current fit, from one evaluation of the model with every hypothesis's parameters at their
    null values:
@@ -35,7 +36,7 @@ import numpy as np
 from scipy import stats
 
 from ..constants import INERTIA
-from ..errors import FitError, StationError
+from ..errors import DataError, FitError, StationError
 from ..estimation import FitOptions, FitResult, Problem, fit
 from ..estimation.problem import information
 from ..estimation.start import start_parameters
@@ -47,9 +48,20 @@ from .residuals import ResidualReport, analyse_fit
 
 DEFAULT_ALPHA = 1e-3
 """Significance level of each likelihood-ratio test [-]."""
+REPORT_ALPHA = 0.002
+"""False-alarm probability of each channel's verdict in the residual report (six channels: about
+1.2 % that white residuals are reported not white somewhere) [-]."""
 UNIT_FACTORS = {"gyro-scale": (("deg/s logged as rad/s", 180 / math.pi), ("rad/s logged as deg/s", math.pi / 180)),
                 "accel-scale": (("g logged as m/s^2", 1 / 9.80665), ("m/s^2 logged as g", 9.80665))}
 """Unit errors tried first: the factor the data are off by."""
+RIVAL_FRACTION = 0.75
+"""A hypothesis beside the leading one is refitted only if the logarithm of its score test's p-value
+is at least this fraction of the leader's (the score test ranks; the refits decide between rivals
+as close as a wrong pendulum length and a wrong clock)."""
+RIVAL_ITERATIONS = 8
+"""Iterations a rival refit gets before it must beat the leader's likelihood ratio to go on."""
+REFIT_FROM_BASE_ITERATIONS = 12
+"""Iterations of the refit from the current fit when the extension has start points of its own."""
 UNIT_TRIGGER = 100.0
 """Unit errors are tried when some channel's residual RMS exceeds this many resolutions [-]
 (a deg/s log declared rad/s leaves ~1000, an ordinary push's second-order terms ~30)."""
@@ -59,12 +71,14 @@ UNIT_MIN_LR = 1e3
 
 @dataclass(frozen=True)
 class Candidate:
-    """A hypothesis's score test at the current fit: statistic LM [-], degrees of freedom, p-value."""
+    """A hypothesis's score test at the current fit: statistic LM [-], degrees of freedom, p-value
+    and its natural logarithm (which does not underflow: the ranking uses it)."""
 
     name: str
     statistic: float
     dof: int
     p_value: float
+    log_p: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -114,7 +128,8 @@ class Diagnosis:
     base_model, final_model : model names;  accepted : extension names in the order accepted
     steps : one Step per accepted extension;  candidates : the first round's score tests, best first
     rounds : every round's score tests;  unexplained : what is left;  fit : the final model's fit
-    base_fit : the base model's;  residuals_before/after : ResidualReport of the two;  alpha : the level
+    base_fit : the base model's (None if it could not fit the data at all: see notes)
+    residuals_before/after : ResidualReport of the two;  alpha : the level
     """
 
     base_model: str
@@ -125,8 +140,8 @@ class Diagnosis:
     rounds: list[list[Candidate]]
     unexplained: list[Unexplained]
     fit: FitResult
-    base_fit: FitResult
-    residuals_before: ResidualReport
+    base_fit: FitResult | None
+    residuals_before: ResidualReport | None
     residuals_after: ResidualReport
     alpha: float = DEFAULT_ALPHA
     notes: list[str] = field(default_factory=list)
@@ -219,19 +234,49 @@ def score_tests(res: FitResult, series: ImuSeries, rig: Rig, names: Sequence[str
         de = np.sqrt(np.maximum(np.abs(np.diag(eff)), 1e-300))
         lm = float((gh / de) @ np.linalg.pinv(eff / np.outer(de, de), rcond=1e-10) @ (gh / de))
         k = len(idx)
-        out.append(Candidate(n, max(lm, 0.0), k, float(stats.chi2.sf(max(lm, 0.0), k))))
-    out.sort(key=lambda c: (c.p_value, -c.statistic / c.dof))
+        lm = max(lm, 0.0)
+        out.append(Candidate(n, lm, k, float(stats.chi2.sf(lm, k)), float(stats.chi2.logsf(lm, k))))
+    out.sort(key=lambda c: (c.log_p, -c.statistic / c.dof))
     return out
 
 
 def _refit(res: FitResult, series: ImuSeries, rig: Rig, ext: str, options: FitOptions | None) -> FitResult:
+    """The extended model fitted from the current fit (the tested parameters at their null values),
+    and from the extension's own start points (station.model.extended.Extension.start_points); the
+    best converged fit (highest likelihood)."""
     model = _extended_name(res.model, ext)
     ps = _start_from(res, model, rig, ext)
-    return fit(series, rig, model=model, params=ps, options=options)
+    mdl = get_variant(model)
+    starts = []
+    for tested, rig_s, series_s in EXTENSIONS[ext]().start_points(rig, series, res.params.values()):
+        try:
+            start = start_parameters(mdl.start_model(), rig_s, series_s,
+                                     params=mdl.start_model().default_parameters(rig_s))
+        except StationError:
+            continue
+        starts.append(ps.with_values({k: v for k, v in start.values().items() if k in ps}).with_values(tested))
+    best = None
+    # the extension's own start points first; from the current fit, with fewer iterations if they exist
+    limit = (options or FitOptions()).max_iterations
+    base_opts = options if not starts else FitOptions(max_iterations=min(limit, REFIT_FROM_BASE_ITERATIONS))
+    for ps_k, opts_k in [(s_, options) for s_ in starts] + [(ps, base_opts)]:
+        if ps_k is ps and best is not None and best.converged:
+            break       # an own start point converged: the current fit's valley is the wrong one
+        try:
+            other = fit(series, rig, model=model, params=ps_k, options=opts_k)
+        except StationError:
+            continue
+        if best is None or (other.converged, _loglik(other)) > (best.converged, _loglik(best)):
+            best = other
+    if best is None:
+        raise FitError(f"the refit with {ext} failed from every start")
+    return best
 
 
-def _unit_errors(base: FitResult, series: ImuSeries, rig: Rig, options: FitOptions | None):
-    """The best unit-error refit, if one is far better: (name, note, fit) or None."""
+def _unit_errors(base: FitResult | None, base_model: str, series: ImuSeries, rig: Rig,
+                 options: FitOptions | None):
+    """The best unit-error refit, if one is far better than the base fit (or the base model could
+    not fit at all): (name, note, fit, likelihood ratio) or None."""
     best = None
     for ext, units in UNIT_FACTORS.items():
         cols = slice(0, 3) if ext == "gyro-scale" else slice(3, 6)
@@ -240,7 +285,7 @@ def _unit_errors(base: FitResult, series: ImuSeries, rig: Rig, options: FitOptio
         for note, factor in units:
             scaled = ImuSeries(series.t, series.y.copy(), series.t_acq, dict(series.meta))
             scaled.y[:, cols] /= factor
-            model = _extended_name(base.model, ext)
+            model = _extended_name(base_model, ext)
             mdl = get_variant(model)
             try:
                 start = start_parameters(mdl.start_model(), rig, scaled)
@@ -254,8 +299,10 @@ def _unit_errors(base: FitResult, series: ImuSeries, rig: Rig, options: FitOptio
                 res = fit(series, rig, model=model, params=ps, options=options)
             except StationError:
                 continue
-            lr = 2.0 * (_loglik(res) - _loglik(base))
-            if lr > UNIT_MIN_LR and (best is None or lr > best[3]):
+            if not res.converged:
+                continue
+            lr = math.inf if base is None else 2.0 * (_loglik(res) - _loglik(base))
+            if lr > UNIT_MIN_LR and (best is None or lr > best[3] or (lr == best[3] and _loglik(res) > _loglik(best[2]))):
                 best = (ext, note, res, lr)
     return best
 
@@ -279,36 +326,50 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
     if unknown:
         raise StationError(f"unknown hypothesis(es) {unknown} (expected: {', '.join(EXTENSIONS)})")
     say(f"fitting the base model {base_model}")
-    base = fit(series, rig, model=base_model, options=options)
-    current = base
-    rep_base = analyse_fit(base, rig)
     steps: list[Step] = []
     rounds: list[list[Candidate]] = []
     notes: list[str] = []
+    try:
+        base = fit(series, rig, model=base_model, options=options)
+        base_error = None
+    except (DataError, FitError) as e:      # e.g. rates in deg/s: the base model cannot fit at all
+        base, base_error = None, e
+        notes.append(f"the base model {base_model} could not fit the data: {e}")
+    current = base
+    rep_base = analyse_fit(base, rig, alpha=REPORT_ALPHA) if base is not None else None
+    nan_rms = {c: math.nan for c in CHANNELS}
 
     def step_for(ext: str, new: FitResult, lr: float, k: int, rep_new: ResidualReport, note: str = "") -> Step:
         n = _n_data(new)
         shift = {p: (new.params[p].value - current.params[p].value) / new.sigma[p]
-                 for p in INERTIA if p in new.sigma and new.sigma[p] > 0}
+                 for p in INERTIA if current is not None and p in new.sigma and new.sigma[p] > 0}
         tested = EXTENSIONS[ext].tested
         est = {t: (new.params[t].value, new.sigma.get(t, float("nan"))) for t in tested if t in new.params}
+        before = current is not None
         return Step(ext, lr, k, float(stats.chi2.sf(max(lr, 0.0), k)), 2 * k - lr, k * math.log(n) - lr,
-                    _loglik(current), _loglik(new), _rms(current), _rms(new), _white(analyse_fit(current, rig)),
+                    _loglik(current) if before else -math.inf, _loglik(new),
+                    _rms(current) if before else nan_rms, _rms(new),
+                    _white(analyse_fit(current, rig, alpha=REPORT_ALPHA)) if before else {c: False for c in CHANNELS},
                     _white(rep_new), shift, est, note)
 
     # gross unit errors first
     if any(n in UNIT_FACTORS for n in names):
-        ratio = max((current.residual_rms[c] / rig.resolution[j] for j, c in enumerate(CHANNELS)
-                     if math.isfinite(current.residual_rms[c])), default=0.0)
-        if ratio > UNIT_TRIGGER or not current.converged:
-            say("residuals far above the resolution: trying the unit errors")
-            found = _unit_errors(current, series, rig, options)
+        ratio = math.inf if base is None else max(
+            (base.residual_rms[c] / rig.resolution[j] for j, c in enumerate(CHANNELS)
+             if math.isfinite(base.residual_rms[c])), default=0.0)
+        if ratio > UNIT_TRIGGER or base is None or not base.converged:
+            say("the base model does not explain the data at all: trying the unit errors")
+            found = _unit_errors(base, base_model, series, rig, options)
             if found is not None:
                 ext, note, new, lr = found
-                rep_new = analyse_fit(new, rig)
+                rep_new = analyse_fit(new, rig, alpha=REPORT_ALPHA)
                 steps.append(step_for(ext, new, lr, 3, rep_new, f"unit error: {note}"))
-                notes.append(f"{ext}: {note}")
+                notes.append(f"{ext}: {note}; declare the unit (station import --map) and diagnose "
+                             "again: the other hypotheses were not tested on mis-declared data")
                 current = new
+                max_steps = 0
+    if current is None:
+        raise base_error
     for _ in range(max_steps):
         todo = [n for n in names if not _has(current.model, n)]
         if not todo:
@@ -323,16 +384,25 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
         leading = [c for c in cands if c.p_value < alpha][:refits]
         if not leading:
             break
+        # a rival is refitted only when its evidence (log p) compares with the leader's
+        leading = [c for c in leading if c.log_p <= RIVAL_FRACTION * leading[0].log_p]
         tried = []
-        for c in leading:
+        for i, c in enumerate(leading):
             say(f"refitting with {c.name}")
+            # the leader to convergence; a rival first for RIVAL_ITERATIONS, and further only if its
+            # likelihood ratio by then beats the best converged one (it only grows with iterations)
+            best_lr = max((-t[1] for t in tried), default=-math.inf)
+            opts = options if i == 0 else FitOptions(max_iterations=RIVAL_ITERATIONS)
             try:
-                new = _refit(current, series, rig, c.name, options)
+                new = _refit(current, series, rig, c.name, opts)
+                lr = 2.0 * (_loglik(new) - _loglik(current))
+                if not new.converged and i > 0 and lr > best_lr:
+                    new = fit(series, rig, model=new.model, params=new.params, options=options)
+                    lr = 2.0 * (_loglik(new) - _loglik(current))
             except StationError:
                 continue
             if not new.converged:
                 continue
-            lr = 2.0 * (_loglik(new) - _loglik(current))
             tried.append((float(stats.chi2.sf(max(lr, 0.0), c.dof)), -lr, c, new))
         tried.sort(key=lambda x: (x[0], x[1]))
         if not tried or tried[0][0] >= alpha:
@@ -348,10 +418,10 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
                 final_ps = final_ps.with_values({t: defaults[t].value}).with_status(t, defaults[t].status,
                                                                                    defaults[t].reason)
         accepted_fit = fit(series, rig, model=model, params=final_ps, options=options)
-        rep_new = analyse_fit(accepted_fit, rig)
+        rep_new = analyse_fit(accepted_fit, rig, alpha=REPORT_ALPHA)
         steps.append(step_for(cand.name, new, -neg_lr, cand.dof, rep_new))
         current = accepted_fit
-    rep_final = analyse_fit(current, rig)
+    rep_final = analyse_fit(current, rig, alpha=REPORT_ALPHA)
     unexplained = []
     for f in rep_final.findings:
         peak = f.peak

@@ -59,9 +59,13 @@ def _ratio_row(rms: dict[str, float], rig: Rig) -> str:
 
 def diagnosis_text(d: Diagnosis, rig: Rig) -> str:
     """A plain-text report: the base model's residuals, the tests, what was accepted and gained."""
-    lines = [f"base model: {d.base_model}",
-             f"  residual RMS / resolution: {_ratio_row(d.base_fit.residual_rms, rig)}",
-             f"  white: {', '.join(c for c in CHANNELS if d.residuals_before[c].present and d.residuals_before[c].white) or 'none'}"]
+    lines = [f"base model: {d.base_model}"]
+    if d.base_fit is None:
+        lines.append("  could not fit the data at all (see the note below)")
+    else:
+        white = [c for c in CHANNELS if d.residuals_before[c].present and d.residuals_before[c].white]
+        lines += [f"  residual RMS / resolution: {_ratio_row(d.base_fit.residual_rms, rig)}",
+                  f"  white: {', '.join(white) or 'none'}"]
     if d.candidates:
         lines.append("")
         lines.append(f"score tests at the base model (chi^2; a hypothesis is accepted at p < {d.alpha:g} "

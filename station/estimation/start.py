@@ -166,8 +166,14 @@ def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, r
     return dict(zip(names + bias_names, map(float, sol)))
 
 
+MAX_SWING_ANGLE = 0.8
+"""[rad] (46 deg) a gyro whose amplitude over its frequency implies a larger swing angle is not
+measuring a bifilar swing in rad/s (the station's real logs reach 0.4 rad, a Beaver push 0.03)."""
+
+
 def check_swing(rig: Rig, series: ImuSeries) -> None:
-    """Raise DataError when the rates never rise above the noise: there is no swing to fit."""
+    """Raise DataError when the rates never rise above the noise (there is no swing to fit), or
+    imply a swing far too large for a pendulum rig (rates logged in deg/s, declared rad/s)."""
     rates = series.y[:, :3]
     ok = np.isfinite(rates).any(axis=0)
     if not ok.any():
@@ -177,6 +183,21 @@ def check_swing(rig: Rig, series: ImuSeries) -> None:
     if np.all(spread < 50 * res):
         raise DataError(f"no swing found: the rates vary by at most {spread.max():.3g} rad/s, "
                         f"within 50 resolutions ({res.max():.3g} rad/s) of rest; give the aircraft a push")
+    # the angle each gyro's swing implies: its amplitude over its dominant frequency
+    for j in np.flatnonzero(ok):
+        x = rates[:, j]
+        good = np.isfinite(x)
+        peaks = spectral_peaks(series.t[good], x[good], 1)
+        if not peaks:
+            continue
+        amp = 0.5 * (np.max(x[good]) - np.min(x[good]))
+        angle = amp / peaks[0][0]
+        if angle > MAX_SWING_ANGLE:
+            ch = "pqr"[j]
+            raise DataError(f"the {ch} rates imply a swing of {np.degrees(angle):.0f} deg at "
+                            f"{peaks[0][0] / (2 * np.pi):.3g} Hz, beyond any bifilar swing "
+                            f"({np.degrees(MAX_SWING_ANGLE):.0f} deg): were they logged in deg/s "
+                            f"but declared rad/s? (station import --map {ch}=COLUMN:deg/s)")
 
 
 def start_parameters(model: Variant, rig: Rig, series: ImuSeries, grid: Grid | None = None,

@@ -51,7 +51,8 @@ class Pipeline:
 
     def __init__(self, rig: Rig, writer: RecordingWriter | None, detector: SwingDetector, viz,
                  fits_out: Path | None, status: StatusLine, results: IO[str] | None,
-                 model: str | None = None, latency_log: list[float] | None = None) -> None:
+                 model: str | None = None, latency_log: list[float] | None = None,
+                 diagnose: bool = False) -> None:
         self.rig = rig
         self.writer = writer
         self.detector = detector
@@ -61,6 +62,7 @@ class Pipeline:
         self.results = results
         from ..estimation import default_model
         self.model = model or default_model(rig)
+        self.diagnose = diagnose
         self.latency_log = latency_log
         self.samples = 0
         self.rejected = 0
@@ -142,8 +144,13 @@ class Pipeline:
         self._fits.append((k, swing, len(rows), self._pool.submit(self._fit, series)))
 
     def _fit(self, series: ImuSeries):
+        """The swing's fit; with `diagnose`, the diagnosis's final fit and the diagnosis."""
+        if self.diagnose:
+            from ..diagnosis.engine import diagnose
+            d = diagnose(series, self.rig, self.model)
+            return d.fit, d
         from ..estimation import fit
-        return fit(series, self.rig, model=self.model)
+        return fit(series, self.rig, model=self.model), None
 
     def _add_entry(self, entry: dict[str, Any]) -> None:
         self.entries.append(entry)
@@ -196,7 +203,7 @@ class Pipeline:
                                     f"({swing.t_start:.1f} - {swing.t_end:.1f} s) ...")
             self._fits.pop(0)
             try:
-                result = future.result()
+                result, diagnosis = future.result()
             except StationError as e:
                 self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
                                             status="failed", error=str(e)))
@@ -208,8 +215,14 @@ class Pipeline:
                                             status="failed", error=msg))
                 continue
             self.viz.log_fit(result, self.rig, swing_index=k)
-            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
-                                        status="fitted", fit=fit_to_json(result, self.rig)))
+            entry = swing_entry(k, swing.t_start, swing.t_end, swing.reason, n, status="fitted",
+                                fit=fit_to_json(result, self.rig))
+            if diagnosis is not None:
+                from ..diagnosis.report import diagnosis_to_json
+                self.viz.log_diagnosis(diagnosis, self.rig, swing_index=k)
+                entry["diagnosis"] = diagnosis_to_json(diagnosis, entry["fit"])
+                entry["diagnosis"].pop("fit")   # the entry's own fit is the diagnosis's final fit
+            self._add_entry(entry)
 
     def status_text(self, counts: Mapping[str, int], now: float) -> str:
         """samples, rate [1/s], bad/lost, elapsed [s], swing state."""

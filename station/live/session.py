@@ -99,7 +99,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
              detector_options: DetectorOptions | None = None, model: str | None = None,
              latency_log: list[float] | None = None,
              on_ready: Callable[[], None] | None = None,
-             silence_timeout: float = SILENCE_TIMEOUT) -> LiveSummary:
+             silence_timeout: float = SILENCE_TIMEOUT, diagnose: bool = False) -> LiveSummary:
     """Record from a device, find swings, fit each as it ends; returns what happened.
 
     A device that sends nothing for silence_timeout [s] of wall time once samples came (or for
@@ -155,7 +155,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     if enter_events is not None:
         status.message("press Enter to end a swing, Ctrl-C to stop")
     pipe = Pipeline(rig, writer, SwingDetector(opts), viz, fits_out, status, result_stream,
-                    model, latency_log)
+                    model, latency_log, diagnose=diagnose)
     q: queue.Queue = queue.Queue()
     reader = Reader(port, decoder, on_batch=lambda arrived, samples: q.put((arrived, samples)),
                     send_first=send_first)
@@ -251,7 +251,7 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
                marks: Iterable[float] | None = None, swing_seconds: float | None = None,
                detector_options: DetectorOptions | None = None, model: str | None = None,
                status_stream: IO[str] | None | str = "stderr", result_stream: IO[str] | None | str = "stdout",
-               stop_event: threading.Event | None = None) -> LiveSummary:
+               stop_event: threading.Event | None = None, diagnose: bool = False) -> LiveSummary:
     """Run a recording's samples through the live pipeline; the same swings and fits as live.
 
     speed : times real time (2.0: twice as fast); None: as fast as possible
@@ -274,7 +274,8 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
     status.message(f"replaying {path} ({len(rec.series)} samples"
                    f"{'' if rec.complete else ', unfinished file'}); Rerun: {viz.note}")
     out = Path(fits_out) if fits_out is not None else None
-    pipe = Pipeline(rec.rig, None, SwingDetector(opts, marks), viz, out, status, result_stream, model)
+    pipe = Pipeline(rec.rig, None, SwingDetector(opts, marks), viz, out, status, result_stream, model,
+                    diagnose=diagnose)
     s = rec.series
     order = np.argsort(s.t, kind="stable")
     t_all, t_acq_all, y_all = s.t[order].tolist(), s.t_acq[order].tolist(), s.y[order].tolist()

@@ -54,6 +54,12 @@ class Extension:
         """Values of `tested` at which the extension vanishes."""
         return {n: 0.0 for n in self.tested}
 
+    def start_points(self, rig: Rig, series, base_values: Mapping[str, float]) -> list[tuple[dict[str, float], Rig, object]]:
+        """Other places to start a refit than the current fit: (values of the tested parameters, the
+        rig and the series to find the other start values from). For hypotheses that move the fit
+        far (a wrong pendulum length or clock: the base fit lands in another valley)."""
+        return []
+
     def scale_outputs(self, v: Mapping[str, np.ndarray], y: np.ndarray, bias: np.ndarray) -> np.ndarray:
         """Outputs y (B, N, 6) as the instrument reports them (kind "output")."""
         return y

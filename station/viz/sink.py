@@ -292,6 +292,34 @@ class Viz:
                 self._rec.log(f"{base}/estimates/{name}", rr.Scalars(float(value)))
         self._rec.send_blueprint(build_blueprint(k, show_fit=True), make_active=True, make_default=True)
 
+    def log_diagnosis(self, diagnosis, rig: Rig, swing_index: int = 0) -> None:
+        """Swing k's diagnosis: the residual spectra of the base and the final model, per channel, on
+        the "frequency" timeline [mHz], and the report as markdown.
+
+        Entities: fit/<k>/diagnosis/spectrum/{before,after}/<ch> (residual power [unit^2]),
+        fit/<k>/diagnosis/report (TextDocument).
+        """
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        from ..diagnosis.report import diagnosis_text
+
+        base = f"fit/{int(swing_index)}/diagnosis"
+        for which, rep in (("before", diagnosis.residuals_before), ("after", diagnosis.residuals_after)):
+            if rep is None:
+                continue
+            for c in rep.channels:
+                if c.spectrum is None:
+                    continue
+                mhz = np.rint(1e3 * c.spectrum.frequency).astype(np.int64)
+                self._rec.send_columns(f"{base}/spectrum/{which}/{c.channel}",
+                                       indexes=[rr.TimeColumn("frequency", sequence=mhz)],
+                                       columns=rr.Scalars.columns(scalars=np.asarray(c.spectrum.power, float)))
+        self._at(time=self._t_last)
+        self._rec.log(f"{base}/report", rr.TextDocument("```\n" + diagnosis_text(diagnosis, rig) + "\n```",
+                                                        media_type=rr.MediaType.MARKDOWN))
+
     # lifetime ---------------------------------------------------------------
 
     def flush(self, timeout: float = 5.0) -> None:

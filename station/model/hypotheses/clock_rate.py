@@ -20,6 +20,19 @@ class ClockRate(Extension):
         return [_p("kappa_clock", 0.0, "-", "the device clock's rate error: stamped = (1 + kappa) true",
                    bounds=(-0.09, 0.09))]
 
+    def start_points(self, rig, series, base_values):
+        """kappa from the base fit's lateral-sway length: a fast clock lowers every frequency, so the
+        lateral sway looks like a pendulum (1 + kappa)^2 times longer than the arms; the other start
+        values from the samples on the corrected time axis."""
+        R_l = float(base_values.get("R_l", rig.pendulum_length))
+        k = (R_l / rig.pendulum_length) ** 0.5 - 1.0
+        if not 1e-4 < abs(k) < 0.09:
+            return []
+        from ...series import ImuSeries
+        t0 = series.t[0]
+        fixed = ImuSeries(t0 + (series.t - t0) / (1 + k), series.y, series.t_acq, dict(series.meta))
+        return [({"kappa_clock": k}, rig, fixed)]
+
     def model_times(self, v, tg, ta, t0):
         k = v["kappa_clock"][:, None]
         return t0 + (tg - t0) / (1 + k), t0 + (ta - t0) / (1 + k)

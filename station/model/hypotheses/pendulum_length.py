@@ -25,3 +25,13 @@ class PendulumLength(Extension):
 
     def null(self, rig):
         return {"R_o": rig.pendulum_length}
+
+    def start_points(self, rig, series, base_values):
+        """R_o at the base fit's lateral-sway length R_l: with ball hinges the lateral sway is a
+        simple pendulum of the arms' true length (the base fit's r and Iy_B trade against R_o)."""
+        import dataclasses
+        R_l = float(base_values.get("R_l", rig.pendulum_length))
+        lo, hi = 0.5 * rig.pendulum_length, 2.0 * rig.pendulum_length
+        if not lo < R_l < hi or abs(R_l / rig.pendulum_length - 1) < 1e-3:
+            return []
+        return [({"R_o": R_l}, dataclasses.replace(rig, pendulum_length=R_l), series)]
