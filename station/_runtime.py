@@ -48,13 +48,17 @@ def _writable(d: Path) -> bool:
 
 
 def limit_blas() -> None:
-    """Limit BLAS to STATION_BLAS_THREADS threads (default 1), if threadpoolctl finds the libraries."""
+    """Limit BLAS to STATION_BLAS_THREADS threads (default 1): the libraries loaded already through
+    threadpoolctl, those loaded later (numpy's and scipy's each bring an OpenBLAS) through the
+    environment variables they read when they load."""
     try:
-        n = int(os.environ.get("STATION_BLAS_THREADS", "1"))
+        n = max(int(os.environ.get("STATION_BLAS_THREADS", "1")), 1)
     except ValueError:
         n = 1
+    for var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS"):
+        os.environ.setdefault(var, str(n))
     from threadpoolctl import threadpool_limits
-    threadpool_limits(max(n, 1), user_api="blas")
+    threadpool_limits(n, user_api="blas")
 
 
 def configure() -> str | None:

@@ -16,7 +16,8 @@ from ..model import get_variant
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
 from ..series import CHANNELS, ImuSeries
-from .identifiability import Identifiability, correlated_pairs, linearity_finding, render
+from .identifiability import (HeldDirection, Identifiability, correlated_pairs, determined_combination,
+                              linearity_finding, render)
 from .problem import Problem, check_series
 from .result import FitResult, Iteration, LabelledMatrix
 from .solver import FitOptions, Solution, SwingTerm, solve
@@ -41,12 +42,15 @@ def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndar
     sigma_c = dict(zip(names, np.sqrt(np.maximum(np.diag(sub_c), 0.0))))
     dsd = np.sqrt(np.maximum(np.diag(sub), 1e-300))
     corr = sub / np.outer(dsd, dsd)
+    held = tuple(_held_here(h, to_local, ps, names, sub, sub_c, prob.rig.half_separation) for h in sol.held)
+    in_held = {n for h in held for n, _ in h.leading(k=len(h.direction))}
     ident = Identifiability(
         unaffected=sol.unaffected,
         correlated=correlated_pairs(names, corr, opts.correlation_warning),
         dropped=sol.dropped,
-        weak=linearity_finding(ps.values(), sigma),
-        threshold=opts.correlation_warning)
+        weak=linearity_finding(ps.values(), sigma, in_held),
+        threshold=opts.correlation_warning,
+        held=held)
     R = prob.noise_var(v)
     resid = np.where(prob.mask, v, np.nan)
     rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")
@@ -61,6 +65,18 @@ def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndar
         y_meas=prob.y.copy(), y_model=np.where(prob.mask, y0, np.nan), residuals=resid,
         noise_std=noise, residual_rms=rms, identifiability=ident,
         warnings=render(ident, sol.converged, sol.reason))
+
+
+def _held_here(h: HeldDirection, to_local: dict[str, str], ps: ParameterSet, names: tuple[str, ...],
+               cov: np.ndarray, cov_c: np.ndarray, half_separation: float) -> HeldDirection:
+    """A held direction of the (joint) solution in one swing's local names, with the combination
+    the data determine (identifiability.determined_combination)."""
+    def local(m: dict[str, float]) -> dict[str, float]:
+        return {to_local[g]: x for g, x in m.items() if g in to_local}
+    h = replace(h, direction=local(h.direction), sigma_step=local(h.sigma_step), values=local(h.values))
+    units = {p.name: p.unit for p in ps}
+    return replace(h, determined=determined_combination(h, ps.values(), names, cov, cov_c, units,
+                                                        half_separation))
 
 
 def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,

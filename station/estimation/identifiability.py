@@ -5,13 +5,33 @@
       correlated   pairs of estimates with |rho| above the warning level
       dropped      directions of the normalised information matrix whose singular value fell below
                    the SVD threshold, removed from the pseudo-inverse, by parameter name
+      held         directions the solver recognised during the iterations as not determined by the
+                   data (Gauss-Newton creeping along a curved valley, station.estimation.solver) and
+                   held at their values, each with the combination that the data do determine
+                   (`determined_combination`)
       weak_e       e not distinguished from zero, where the linearised bounds on Iz_B and Iyz_B may
                    be optimistic (see `linearity_finding`)
 
 The CLI, the JSON and the Rerun view render these; nothing parses the rendered text.
+
+The determined combination of a held e-Iz_B direction. In eq. (3) e couples the yaw to the
+longitudinal sway (M_sigma,psi = -R_o e, K_sigma,psi = -e g); eliminating the sway from the yaw mode
+(its shape is sigma = e psi / R_o: the c.g. stays where it is, the body turns about it) leaves
+
+    omega_psi^2 = g (d^2 - e^2) / (R_o Iz_B / m)
+
+the bifilar pendulum with arms at d + e and d - e from the c.g. (I = m g a b T^2 / (4 pi^2 l)). A
+gyro-only yaw swing measures omega_psi, hence only
+
+    I_psi = Iz_B d^2 / (d^2 - e^2)     [kg m^2]   (= Iz_B + (Iz_B / d^2) e^2 + O(e^4))
+
+the yaw inertia the period gives for e = 0 (m g d^2 / (R_o omega_psi^2), upstream's bifilar formula).
+Iz_B and e trade along the valley I_psi = const; Iz_B + m e^2, the inertia about the suspension's
+centre line, is not what the period fixes (for the Crazyflie rigs Iz_B / d^2 is 4 m).
 """
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +47,13 @@ class CorrelatedPair:
     rho: float
 
 
+def _leading(direction: dict[str, float], k: int, floor: float) -> list[tuple[str, float]]:
+    names = list(direction)
+    vec = np.array([direction[n] for n in names])
+    top = np.argsort(-np.abs(vec))[:k]
+    return [(names[i], float(vec[i])) for i in top if abs(vec[i]) > floor]
+
+
 @dataclass(frozen=True)
 class DroppedDirection:
     """A combination of parameters the data do not determine: a right singular vector of the
@@ -38,14 +65,71 @@ class DroppedDirection:
 
     def leading(self, k: int = 3, floor: float = 0.05) -> list[tuple[str, float]]:
         """The k largest components with |coefficient| > floor, largest first."""
-        names = list(self.direction)
-        vec = np.array([self.direction[n] for n in names])
-        top = np.argsort(-np.abs(vec))[:k]
-        return [(names[i], float(vec[i])) for i in top if abs(vec[i]) > floor]
+        return _leading(self.direction, k, floor)
 
     def text(self) -> str:
         combo = " ".join(f"{c:+.2f}*{n}" for n, c in self.leading())
         return f"{combo} (singular value {self.singular_value:.1e} of the largest)"
+
+
+@dataclass(frozen=True)
+class DeterminedCombination:
+    """A function of the parameters that the data determine where a held direction leaves its
+    parts undetermined.
+
+    name : how it is written (e.g. "Iz_B*d^2/(d^2-e^2)");  unit : its unit
+    value, sigma, sigma_corrected : its estimate and bounds (Cramer-Rao, and corrected for coloured
+        residuals), from the fit's covariance, which holds the held directions fixed [unit]
+    gradient : d(combination)/d(parameter) at the estimate, by name [unit / parameter unit]
+    description : one line on what it is
+    """
+
+    name: str
+    value: float
+    sigma: float
+    sigma_corrected: float
+    unit: str
+    gradient: dict[str, float]
+    description: str
+
+    def text(self) -> str:
+        return f"{self.name} = {self.value:.6g} +- {self.sigma:.2g} {self.unit}"
+
+
+@dataclass(frozen=True)
+class HeldDirection:
+    """A direction the data do not determine, recognised during the iterations and held there.
+
+    direction : unit right singular vector of the diagonal-normalised information matrix when it was
+        held, by name [-] (as DroppedDirection)
+    singular_value : its singular value relative to the largest then [-]
+    linearity : lambda, the actual cost change over its one-sigma probe divided by the linearised
+        one [-] (1 for a quadratic cost; station.estimation.solver.FitOptions)
+    iteration : the iteration at which it was held (0: before the first step)
+    sigma_step : the one-sigma displacement along it then, by name [each parameter's unit]
+    values : the values at which the leading parameters were held [their units]
+    determined : what the data determine instead (None where no combination could be named)
+    """
+
+    direction: dict[str, float]
+    singular_value: float
+    linearity: float
+    iteration: int
+    sigma_step: dict[str, float]
+    values: dict[str, float]
+    determined: DeterminedCombination | None = None
+
+    def leading(self, k: int = 3, floor: float = 0.05) -> list[tuple[str, float]]:
+        """The k largest components with |coefficient| > floor, largest first."""
+        return _leading(self.direction, k, floor)
+
+    def text(self) -> str:
+        combo = " ".join(f"{c:+.2f}*{n}" for n, c in self.leading())
+        at = ", ".join(f"{n} = {self.values[n]:.4g}" for n, _ in self.leading() if n in self.values)
+        line = f"{combo} held at {at} (from iteration {self.iteration})"
+        if self.determined is not None:
+            line += f"; determined: {self.determined.text()}"
+        return line
 
 
 @dataclass(frozen=True)
@@ -78,6 +162,7 @@ class Identifiability:
     dropped: tuple[DroppedDirection, ...] = ()
     weak: tuple[WeakLinearisation, ...] = ()
     threshold: float = 0.95
+    held: tuple[HeldDirection, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         """The findings as JSON-ready data."""
@@ -89,12 +174,31 @@ class Identifiability:
                          "singular_value": float(d.singular_value)} for d in self.dropped],
             "weak": [{"name": w.name, "value": float(w.value), "sigma": float(w.sigma),
                       "affected": list(w.affected)} for w in self.weak],
+            "held": [_held_json(h) for h in self.held],
         }
+
+
+def _num(x: float) -> float | None:
+    """JSON has no NaN or infinity: null instead."""
+    return float(x) if np.isfinite(x) else None
+
+
+def _held_json(h: HeldDirection) -> dict[str, Any]:
+    d = h.determined
+    return {"direction": {k: float(v) for k, v in h.direction.items()},
+            "singular_value": float(h.singular_value), "linearity": _num(h.linearity),
+            "iteration": int(h.iteration),
+            "sigma_step": {k: _num(v) for k, v in h.sigma_step.items()},
+            "values": {k: float(v) for k, v in h.values.items()},
+            "determined": None if d is None else {
+                "name": d.name, "value": _num(d.value), "sigma": _num(d.sigma),
+                "sigma_corrected": _num(d.sigma_corrected), "unit": d.unit,
+                "gradient": {k: float(v) for k, v in d.gradient.items()}, "description": d.description}}
 
 
 def render(ident: Identifiability, converged: bool, reason: str) -> list[str]:
     """The warning lines of a fit: unaffected parameters, correlated pairs, dropped combinations,
-    non-convergence, weak linearisation (this order)."""
+    held directions, non-convergence, weak linearisation (this order)."""
     lines = []
     if ident.unaffected:
         lines.append("parameters that do not affect the outputs (excluded): " + ", ".join(ident.unaffected))
@@ -104,6 +208,9 @@ def render(ident: Identifiability, converged: bool, reason: str) -> list[str]:
     if ident.dropped:
         lines.append("combinations not identifiable from these data (dropped): "
                      + "; ".join(d.text() for d in ident.dropped))
+    if ident.held:
+        lines.append("directions the data do not determine (held; the sigmas are conditional on them): "
+                     + "; ".join(h.text() for h in ident.held))
     if not converged:
         lines.append(f"not converged: {reason}")
     lines += [w.text() for w in ident.weak]
@@ -116,7 +223,8 @@ def correlated_pairs(names: tuple[str, ...], corr: np.ndarray, threshold: float)
                  for a in range(len(names)) for b in range(a + 1, len(names)) if abs(corr[a, b]) > threshold)
 
 
-def linearity_finding(values: dict[str, float], sigma: dict[str, float]) -> tuple[WeakLinearisation, ...]:
+def linearity_finding(values: dict[str, float], sigma: dict[str, float],
+                      held: Collection[str] = ()) -> tuple[WeakLinearisation, ...]:
     """Where the Cramer-Rao bounds on the yaw inertia may be optimistic.
 
     The bound linearises the model about the estimate. e, the c.g.'s lateral offset, enters eq. (3)
@@ -124,8 +232,11 @@ def linearity_finding(values: dict[str, float], sigma: dict[str, float]) -> tupl
     the likelihood is curved (and nearly symmetric in the sign of e), and the linearised sigmas on
     Iz_B and Iyz_B, which trade against e, can be too small: the simulation study saw
     |error/sigma| up to 14 on Iz_B with e estimated at 0.02 sigma from zero (docs/estimation.md).
+
+    held : parameters in a held direction (their sigmas are conditional on it); a held e is reported
+    as held (HeldDirection, with the combination the data determine), not here.
     """
-    if "e" not in sigma or sigma["e"] <= 0:
+    if "e" not in sigma or sigma["e"] <= 0 or "e" in held:
         return ()
     e, se = values["e"], sigma["e"]
     if abs(e) >= 3 * se:
@@ -134,3 +245,69 @@ def linearity_finding(values: dict[str, float], sigma: dict[str, float]) -> tupl
     if not hit:
         return ()
     return (WeakLinearisation("e", float(e), float(se), hit),)
+
+
+YAW_SHARE = 0.5
+"""A held direction is the e-Iz_B valley when e and Iz_B carry at least this share of its (unit,
+normalised) squared length [-]."""
+
+PAIR_SHARE = 0.9
+"""A held direction is named by a linear combination of its two leading parameters when they carry
+at least this share of its squared length [-] (elsewhere only its leading components are told)."""
+
+
+def determined_combination(held: HeldDirection, values: dict[str, float], names: tuple[str, ...],
+                           covariance: np.ndarray, covariance_corrected: np.ndarray,
+                           units: dict[str, str], half_separation: float) -> DeterminedCombination | None:
+    """What the data determine where `held` leaves its parts undetermined, or None.
+
+    values : every parameter's estimate [its unit];  names, covariance, covariance_corrected : the
+        fit's free parameters and their (conditional) covariances;  units : each parameter's unit
+    half_separation : d, half the distance between the rig's arms [m]
+
+    - The e-Iz_B valley (e and Iz_B carry YAW_SHARE of the direction): I_psi = Iz_B d^2/(d^2 - e^2),
+      the yaw inertia the period determines (the module docstring).
+    - Otherwise, where two parameters a (most held) and b carry PAIR_SHARE of it: the linear
+      combination b + k a with k = -h_b / h_a (h the direction in parameter units), which does not
+      change along the held direction.
+    The sigmas are gradient^T Cov gradient; for a combination the data determine they are the
+    unconditional bounds, whatever value the held direction was held at (solver module docstring).
+    """
+    v = held.direction
+    idx = {n: i for i, n in enumerate(names)}
+
+    def bound(grad: dict[str, float]) -> tuple[float, float]:
+        if not all(n in idx for n in grad):
+            return float("nan"), float("nan")
+        gv = np.zeros(len(names))
+        for n, c in grad.items():
+            gv[idx[n]] = c
+        return (float(np.sqrt(max(gv @ covariance @ gv, 0.0))),
+                float(np.sqrt(max(gv @ covariance_corrected @ gv, 0.0))))
+
+    d2 = half_separation ** 2
+    if v.get("e", 0.0) ** 2 + v.get("Iz_B", 0.0) ** 2 >= YAW_SHARE and "e" in values and "Iz_B" in values:
+        e, iz = values["e"], values["Iz_B"]
+        if not e * e < d2:
+            return None
+        f = d2 / (d2 - e * e)
+        grad = {"Iz_B": f, "e": 2.0 * e * iz * f / (d2 - e * e)}
+        sigma, sigma_c = bound(grad)
+        return DeterminedCombination(
+            "Iz_B*d^2/(d^2-e^2)", iz * f, sigma, sigma_c, units.get("Iz_B", "kg m^2"), grad,
+            "the yaw inertia the yaw period determines, m g d^2/(R_o omega_psi^2): Iz_B at e = 0")
+    lead = held.leading(k=2, floor=0.0)
+    if len(lead) < 2 or lead[0][1] ** 2 + lead[1][1] ** 2 < PAIR_SHARE:
+        return None
+    (a, _), (b, _) = lead
+    ha, hb = held.sigma_step[a], held.sigma_step[b]
+    if not (np.isfinite(ha) and np.isfinite(hb)) or ha == 0.0 or a not in values or b not in values:
+        return None
+    k = -hb / ha
+    grad = {b: 1.0, a: k}
+    sigma, sigma_c = bound(grad)
+    ua, ub = units.get(a, ""), units.get(b, "")
+    per = f" {ub}/{ua}" if ua != ub and ua and ub else ""
+    return DeterminedCombination(
+        f"{b} {'+' if k >= 0 else '-'} {abs(k):.4g}{per}*{a}", values[b] + k * values[a], sigma, sigma_c,
+        ub, grad, f"the combination of {b} and {a} that does not change along the held direction")

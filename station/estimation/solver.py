@@ -20,6 +20,46 @@ corrected for coloured residuals follow Morelli & Klein (SIDPAC's m_colores):
 
 with T(rho_j) the Toeplitz matrix of channel j's residual autocorrelation.
 
+Held directions: what the data do not determine. A direction can be far above the SVD threshold
+and still not be determined: a gyro-only yaw swing leaves e and Iz_B on a curved valley (only
+Iz_B d^2/(d^2 - e^2) is measured, station.estimation.identifiability), and Gauss-Newton, whose
+quadratic model is the valley's tangent, creeps along it by a fraction of a nat per iteration
+without converging. The solver recognises this in two steps (constants in FitOptions):
+
+1. Creeping (`_creeping`). After an accepted step, with the predicted decrease of the full
+   Gauss-Newton step Delta_pred = g^T Mi^+ g / 2 [nats] and the actual one Delta_J [nats]:
+
+       Delta_pred > hold_decrease  and  Delta_J < hold_ratio Delta_pred  and  step < hold_step
+
+   The predicted gain is significant (above 1/2 nat, one standard deviation of the likelihood:
+   2 Delta J = 1 is chi^2_1 at one sigma), the step realised less than a quarter of it (the
+   trust-region convention for a poor quadratic model), and yet no parameter moved by as much as
+   its own sigma: the linearisation fails inside its own confidence region. Far from the optimum
+   (steps of many sigma) a poor ratio is ordinary nonlinearity, left to the line search.
+2. Probing (`_probe`), at the next iteration's point: for each direction v_k of the normalised
+   information matrix (singular value s_k), weakest first, the one-sigma displacement
+   delta_k = D^-1 v_k / sqrt(s_k) (D = sqrt(diag Mi); delta_k^T Mi delta_k = 1) is tried both ways:
+
+       lambda_k = [J(p + delta_k) + J(p - delta_k) - 2 J(p)] / [q(+) + q(-)]        [-]
+
+   with q the quadratic model's change (q(+) + q(-) = 1 nat unless a bound clips the probe).
+   lambda_k = 1 for a cost that is quadratic over one sigma; lambda_k - 1 is, to leading order, the
+   squared whitened second-order term of the outputs at one sigma (Bates & Watts' curvature) minus
+   the residuals' projection on it. |lambda_k - 1| > hold_linearity (the quadratic model wrong by
+   more than its own prediction within one sigma; lambda = inf where the probe diverges) holds the
+   direction; the search stops at the first direction that passes (the stronger ones have shorter
+   sigmas), and at most hold_fraction of the free parameters' directions are held.
+
+A held direction is a constraint c^T dp = 0 on every later step, c = D v_k (the normalised metric
+when it was held): the parameters keep their values along it. The information matrix is reduced to
+the complement of the held constraints (an orthonormal basis B of it in the normalised coordinates:
+Mi_r = B^T Mi_n B) before the SVD; the steps, the Cramer-Rao bounds and the correlations are then
+those of the fit with the held combinations fixed (Cov = B Mi_r^+ B^T, conditional on them), and a
+function the data determine (gradient orthogonal to the held direction) keeps its unconditional
+bound. Without a held direction every step is the plain modified Gauss-Newton one, number for
+number. The probes cost two model evaluations (outputs only) per direction probed, and only in
+iterations after a creeping step.
+
 Sensitivities are exact: each variant gives them beside its model (station.model.contract), by its
 tangent-linear model or by complex step. Finite differences appear only in the tests, as the check.
 Several swings may be solved together (a joint fit): the likelihood is the sum of theirs.
@@ -33,7 +73,7 @@ import numpy as np
 
 from ..errors import FitError
 from ..params import EXCLUDED, ParameterSet
-from .identifiability import DroppedDirection
+from .identifiability import DroppedDirection, HeldDirection
 from .problem import Problem, information
 from .result import Iteration
 
@@ -55,6 +95,13 @@ class FitOptions:
     svd_threshold : singular values of the normalised information matrix below this fraction of the
                     largest are dropped from the pseudo-inverse (condition number 1e10)
     correlation_warning : correlated pairs above this |rho| are reported
+    Held directions (the module docstring): a step is creeping when the full Gauss-Newton step predicts
+    more than hold_decrease [nats] (1/2: one sigma of the likelihood), the accepted step realised less
+    than hold_ratio of it (1/4, the trust-region convention) and moved no parameter by hold_step of its
+    sigma (1: inside the linearised confidence region); after a creeping step a direction is held when
+    its one-sigma linearity ratio lambda is off 1 by more than hold_linearity (1: the quadratic
+    model's error exceeds its own prediction), at most hold_fraction (1/2) of the free parameters.
+    hold = False switches the recognition off (the plain modified Gauss-Newton iterations).
     """
 
     max_iterations: int = 40
@@ -63,6 +110,12 @@ class FitOptions:
     grad_tol: float = 1e-4
     svd_threshold: float = 1e-10
     correlation_warning: float = 0.95
+    hold: bool = True
+    hold_decrease: float = 0.5
+    hold_ratio: float = 0.25
+    hold_step: float = 1.0
+    hold_linearity: float = 1.0
+    hold_fraction: float = 0.5
 
 
 @dataclass
@@ -100,6 +153,8 @@ class Solution:
     covariance : Mi^+ (n, n), Cramer-Rao;  covariance_corrected : for coloured residuals
     unaffected : free parameters with zero sensitivity (excluded from the fit)
     dropped : directions removed by the SVD threshold
+    held : directions recognised as undetermined during the iterations and held (their `determined`
+        combinations are left to station.estimation.fitting, which knows the rig)
     history : one Iteration per accepted step (index 0: the start)
     converged, reason : why the iterations stopped
     """
@@ -116,13 +171,25 @@ class Solution:
     history: list[Iteration] = field(default_factory=list)
     converged: bool = False
     reason: str = ""
+    held: tuple[HeldDirection, ...] = ()
 
 
-def _decompose(Mi: np.ndarray, threshold: float):
-    """SVD of the diagonal-normalised information matrix: (d, U, s, Vt, keep)."""
+def _decompose(Mi: np.ndarray, threshold: float, held: np.ndarray | None = None):
+    """SVD of the diagonal-normalised information matrix: (d, U, s, Vt, keep).
+
+    held : (n, h) constraint covectors c (c^T dp = 0 for every step), or None. With constraints the
+    SVD is that of the normalised matrix reduced to their complement, B^T Mi_n B, mapped back (U, Vt
+    then have n - h singular directions, all orthogonal to the held ones).
+    """
     d = np.sqrt(np.diag(Mi))
-    U, s, Vt = np.linalg.svd(Mi / np.outer(d, d))
-    return d, U, s, Vt, s > threshold * s[0]
+    if held is None or held.shape[1] == 0:
+        U, s, Vt = np.linalg.svd(Mi / np.outer(d, d))
+        return d, U, s, Vt, s > threshold * s[0]
+    # c^T dp = (c / d)^T (d dp): in the normalised coordinates the constraints are w = c / d
+    Q = np.linalg.qr(held / d[:, None], mode="complete")[0]
+    B = Q[:, held.shape[1]:]
+    Ur, s, Vrt = np.linalg.svd(B.T @ (Mi / np.outer(d, d)) @ B)
+    return d, B @ Ur, s, Vrt @ B.T, s > threshold * s[0]
 
 
 def _steps(dec, g: np.ndarray):
@@ -143,6 +210,47 @@ def pseudo_inverse(dec, names: list[str]) -> tuple[np.ndarray, tuple[DroppedDire
     dropped = tuple(DroppedDirection(dict(zip(names, Vt[k].tolist())), float(s[k] / s[0]))
                     for k in np.where(~keep)[0])
     return inv / np.outer(d, d), dropped
+
+
+def _creeping(pred: float, actual: float, step: float, opts: FitOptions) -> bool:
+    """Whether an accepted step shows Gauss-Newton creeping (the module docstring, step 1).
+
+    pred : the full step's predicted decrease g^T Mi^+ g / 2 [nats];  actual : the accepted step's
+    decrease [nats];  step : its largest parameter move [sigma]
+    """
+    return (opts.hold and pred > opts.hold_decrease and actual < opts.hold_ratio * pred
+            and step < opts.hold_step)
+
+
+def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: tuple[np.ndarray, np.ndarray],
+           cost_at: Callable[[np.ndarray], float], limit: int, opts: FitOptions) -> list[tuple[int, float]]:
+    """The directions of `dec` to hold, weakest first, as (index, lambda) (module docstring, step 2).
+
+    Mi, g : information matrix and gradient at p;  p : the free parameters [their units];  J : the cost
+    there [nats];  bounds : (lo, hi), which clip the probes;  cost_at : the cost at other parameters
+    [nats] (inf where the model diverges);  limit : most directions to hold
+    """
+    d, U, s, Vt, keep = dec
+    lo, hi = bounds
+    found: list[tuple[int, float]] = []
+    for k in np.argsort(s):
+        if len(found) >= limit:
+            break
+        lam = float("inf")
+        if s[k] > 0.0:
+            delta = Vt[k] / (np.sqrt(s[k]) * d)
+            rise, quad = 0.0, 0.0
+            with np.errstate(all="ignore"):
+                for sign in (1.0, -1.0):
+                    step = np.clip(p + sign * delta, lo, hi) - p
+                    rise += cost_at(p + step) - J
+                    quad += 0.5 * step @ Mi @ step - g @ step  # the quadratic model of J
+            if np.isfinite(rise) and quad > 0.0:
+                lam = float(rise / quad)
+        if abs(lam - 1.0) <= opts.hold_linearity:
+            break
+        found.append((int(k), lam))
+    return found
 
 
 def coloured_middle(S, v, R, mask):
@@ -222,33 +330,79 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     N_total = float(sum(sw.prob.n_ch.sum() for sw in swings))
     lo = np.array([gps[n].bounds[0] for n in free])
     hi = np.array([gps[n].bounds[1] for n in free])
+    C = np.zeros((len(free), 0))  # the held directions' constraint covectors, c^T dp = 0
+    held: list[HeldDirection] = []
+    probe_next = False
+
+    def cost_at(p: np.ndarray) -> float:
+        trial = dict(vals)
+        trial.update(zip(free, p.tolist()))
+        try:
+            y_at, _ = evaluate_all(trial, sens=False)
+        except FitError:
+            return float("inf")
+        J_at = cost(residuals(y_at))
+        return J_at if np.isfinite(J_at) else float("inf")
+
+    def hold_more(dec, Mi, g) -> bool:
+        """Probe the directions of `dec` at the current point and hold those that fail."""
+        nonlocal C
+        p = np.array([vals[n] for n in free])
+        limit = int(opts.hold_fraction * len(free)) - len(held)
+        found = _probe(dec, Mi, g, p, J, (lo, hi), cost_at, limit, opts)
+        d, _, s, Vt, _ = dec
+        for k, lam in found:
+            v = Vt[k]
+            C = np.column_stack([C, d * v])
+            held.append(HeldDirection(
+                direction=dict(zip(free, v.tolist())), singular_value=float(s[k] / s[0]), linearity=lam,
+                iteration=len(history) - 1, sigma_step=dict(zip(free, (v / (np.sqrt(s[k]) * d)).tolist())),
+                values={n: vals[n] for n, c in zip(free, v) if abs(c) > 0.05}))
+        return bool(found)
+
     for _ in range(opts.max_iterations):
         Mi, g = info(Ss, vs)
-        dec = _decompose(Mi, opts.svd_threshold)
-        Minv, _ = pseudo_inverse(dec, free)
-        dp = Minv @ g
-        decrement = float(g @ dp)
-        sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
+        dec = _decompose(Mi, opts.svd_threshold, C)
+        probed = probe_next
+        if probe_next:
+            probe_next = False
+            if hold_more(dec, Mi, g):
+                dec = _decompose(Mi, opts.svd_threshold, C)
+        while True:
+            Minv, _ = pseudo_inverse(dec, free)
+            dp = Minv @ g
+            decrement = float(g @ dp)
+            sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
+            if decrement < opts.grad_tol and len(history) > 1:
+                break
+            p_old = np.array([vals[n] for n in free])
+            accepted = False
+            for k, cand in enumerate(_steps(dec, g)):
+                p_new = np.clip(p_old + cand, lo, hi)
+                trial = dict(vals)
+                trial.update(zip(free, p_new.tolist()))
+                # the full Gauss-Newton step is nearly always taken: evaluate it with its sensitivities
+                with_sens = k == 0
+                try:
+                    y_try, S_try = evaluate_all(trial, sens=with_sens)
+                except FitError:
+                    continue
+                v_try = residuals(y_try)
+                J_try = cost(v_try)
+                if np.isfinite(J_try) and J_try < J:
+                    accepted = True
+                    break
+            # no step lowers J although the linearisation promises a significant decrease: probe
+            # for undetermined directions here and now, and try again without them
+            if (not accepted and not probed and opts.hold and 0.5 * decrement > opts.hold_decrease
+                    and hold_more(dec, Mi, g)):
+                probed = True
+                dec = _decompose(Mi, opts.svd_threshold, C)
+                continue
+            break
         if decrement < opts.grad_tol and len(history) > 1:
             converged, reason = True, "the next step would change the cost by less than the tolerance"
             break
-        p_old = np.array([vals[n] for n in free])
-        accepted = False
-        for k, cand in enumerate(_steps(dec, g)):
-            p_new = np.clip(p_old + cand, lo, hi)
-            trial = dict(vals)
-            trial.update(zip(free, p_new.tolist()))
-            # the full Gauss-Newton step is nearly always taken: evaluate it with its sensitivities
-            with_sens = k == 0
-            try:
-                y_try, S_try = evaluate_all(trial, sens=with_sens)
-            except FitError:
-                continue
-            v_try = residuals(y_try)
-            J_try = cost(v_try)
-            if np.isfinite(J_try) and J_try < J:
-                accepted = True
-                break
         if not accepted:
             if float(np.max(np.abs(dp) / sig)) < 10 * opts.step_tol or decrement < 10 * opts.grad_tol:
                 converged, reason = True, "at the optimum (no further decrease of the cost)"
@@ -269,10 +423,11 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         if (rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol:
             converged, reason = True, "cost change, parameter step or gradient below tolerance"
             break
+        probe_next = _creeping(0.5 * decrement, dJ, step, opts)
 
     gps = gps.with_values(vals)
     Mi, _ = info(Ss, vs)
-    cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold), free)
+    cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold, C), free)
     mid = sum(coloured_middle(S, v, sw.prob.noise_var(v), sw.prob.mask) for sw, S, v in zip(swings, Ss, vs))
     return Solution(gps, free, ys, vs, Ss, cov, cov @ mid @ cov, unaffected, dropped, history,
-                    converged, reason)
+                    converged, reason, tuple(held))
