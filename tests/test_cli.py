@@ -199,5 +199,8 @@ def test_fit_one_swing_of_a_recording_with_a_quiet_start(tmp_path, capsys):
         assert abs(p["value"] - truth.values[n]) < 3.5 * p["sigma"], n
     code, outp, err = run(capsys, "fit", str(out), "--swing", "3")
     one_line_error(code, err, "no swing 3")
-    code, outp, err = run(capsys, "fit", str(out), "--max-iterations", "1")
-    assert "holds 1 swing(s)" in err and "--swing K" in err
+    # without --swing or a window, the swing found is what is fitted, and the note says so
+    code, outp, err = run(capsys, "fit", str(out), "--json")
+    assert code == 0, err
+    assert "fitting the swing found" in err and " s (" in err
+    assert json.loads(outp)["parameters"]["r"] == obj["parameters"]["r"]

@@ -119,3 +119,34 @@ def test_a_delay_common_to_every_channel_cannot_be_seen():
     assert d.accepted == []
     for n in ("r", "Iy_B", "Iz_B"):
         assert abs((d.fit.params[n].value - tv[n]) / d.fit.sigma[n]) < 3.0
+
+
+def test_a_whole_log_fits_without_a_window():
+    """A whole log as a radio link delivers it: 100 samples/s with jittered instants, handling
+    before the push (large, erratic rates), the push, the decay, then rest. `fit_swing` with no window
+    finds the swing and fits that part, and the estimates are within 3 sigma of the truth. (The
+    shared real logs are 31 samples/s: tests/test_realdata.py fits them whole too.)"""
+    from station.estimation import default_model, fit_swing
+    from station.series import ImuSeries
+    rig, truth = rig_truth()
+    truth = dataclasses.replace(truth, rate=100.0)
+    swing = simulate_exact(rig, truth, {}, seed=51, seconds=40.0, jitter=0.003)
+    rng = np.random.default_rng(51)
+    n_h, n_r = 600, 400            # 6 s of handling, then 4 s at rest before the push
+    t_h = np.sort(rng.uniform(0, 10.0, n_h + n_r))
+    handling = np.zeros((n_h + n_r, 6))
+    handling[:, 5] = -9.80665
+    slow = np.cumsum(rng.normal(0, 0.004, (n_h, 3)), axis=0)          # hands on: erratic rates
+    handling[:n_h, :3] = slow + rng.normal(0, 0.002, (n_h, 3))
+    handling[:n_h, 3:] += rng.normal(0, 0.05, (n_h, 3))
+    handling[n_h:, :3] = rng.normal(0, 1.745e-5, (n_r, 3)) + np.array([2e-4, -1e-4, 5e-5])
+    handling[n_h:, 3:] += rng.normal(0, 0.002, (n_r, 3))
+    t = np.concatenate([t_h, 10.0 + swing.t])
+    y = np.concatenate([handling, swing.y])
+    record = ImuSeries(t, y, t + rig.filter_delay)
+    sel, res = fit_swing(record, rig)
+    assert sel.swing == 0 and sel.note and "fitting the swing found" in sel.note
+    assert sel.series.t[0] >= 9.9 and sel.series.t[-1] - sel.series.t[0] > 25.0
+    assert res.converged and res.model == default_model(rig)
+    for n in ("r", "Iy_B", "Iz_B"):
+        assert abs((res.params[n].value - truth.values[n]) / res.sigma[n]) < 3.0, n

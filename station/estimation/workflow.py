@@ -87,7 +87,9 @@ def default_model(rig: Rig) -> str:
 def select(series: ImuSeries, t_from: float | None = None, t_to: float | None = None,
            swing: int | None = None, marks: Iterable[float] = (), where: str = "the record") -> Selection:
     """The samples to fit: the K-th detected swing (`swing`), a window [t_from, t_to] [s], or both
-    (the window within the swing); with neither, the whole record, and a note if it holds swings.
+    (the window within the swing). With neither, the swing the detector finds in the record (the
+    first of several, with a note), so that a whole log (handling, the push, the decay) fits as it
+    is; the whole record when no swing is found or the swing is the whole record.
 
     marks : sample times [s] at which Enter ended swings live (from the recording's fits)
     where : the record's name, for messages
@@ -100,12 +102,17 @@ def select(series: ImuSeries, t_from: float | None = None, t_to: float | None = 
         if swing is not None:
             if swing >= len(swings):
                 raise StationError(f"{where}: no swing {swing} (found {len(swings)} swing(s))")
+        elif swings and not (len(swings) == 1 and swings[0].t_start <= series.t[0]
+                             and swings[0].t_end >= series.t[-1]):
+            swing = 0
+            sw = swings[0]
+            others = f"; it holds {len(swings)} swings (--swing K fits another)" if len(swings) > 1 else ""
+            note = (f"fitting the swing found in {where} at {sw.t_start:.2f} - {sw.t_end:.2f} s "
+                    f"({sw.reason}){others}; --from/--to choose another part")
+        if swing is not None:
             sw = swings[swing]
             t_from = sw.t_start if t_from is None else max(t_from, sw.t_start)
             t_to = sw.t_end if t_to is None else min(t_to, sw.t_end)
-        elif swings and not (len(swings) == 1 and swings[0].t_start <= series.t[0]):
-            note = (f"{where} holds {len(swings)} swing(s) after quiet or pushed spells; "
-                    f"fitting the whole record (--swing K fits one)")
     return Selection(series.window(t_from, t_to), swing, found, note)
 
 

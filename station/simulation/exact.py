@@ -235,13 +235,16 @@ def _c_mb(rig: Rig, values: Mapping[str, float]) -> np.ndarray:
 
 def simulate_exact(rig: Rig, truth: Truth, effects: Mapping[str, object] | None = None,
                    seed: int | None = None, seconds: float | None = None, push: float = 1.0,
-                   pre_roll: float = 3.0, fine_rate: float = 400.0) -> ImuSeries:
+                   pre_roll: float = 3.0, fine_rate: float = 400.0, jitter: float = 0.0) -> ImuSeries:
     """A measured swing of the exact physics with the named effects (see the module docstring).
 
     rig : the rig file as the user wrote it (effects may make the truth differ from it)
     truth : parameter values (the linear variant's names, plus Ix_B, Ixy_B, Ixz_B) and settings
     effects : {name: value or None (its default) or {channel: value}}, names of EFFECTS
     push : the initial state times this factor (the push's amplitude)
+    jitter : standard deviation of the sampling instants about their nominal times [s] (a radio log's
+        irregular sampling: the samples are then taken by cubic interpolation of the fine filtered
+        signal, at their actual instants, which the timestamps give)
     Returns an ImuSeries with t the station's sample times [s] (the rig file's filter delay removed).
     """
     effects = dict(effects or {})
@@ -279,6 +282,9 @@ def simulate_exact(rig: Rig, truth: Truth, effects: Mapping[str, object] | None 
     clock = 1.0 + (float(val("clock-rate")) if "clock-rate" in effects else 0.0)
     n = int(round(seconds * truth.rate))
     t_sample = np.arange(n) / truth.rate + rig.filter_delay   # acquisition instants, true time [s]
+    if jitter:
+        step = 1.0 / truth.rate
+        t_sample = t_sample + np.clip(np.random.default_rng(seed + 7919).normal(0, jitter, n), -0.45 * step, 0.45 * step)
     t_fine, states = _motion(s0, p, fc, -pre_roll, t_sample[-1] + 2.0 / fine_rate, fine_rate)
     c_mb = _c_mb(rig, values)
     bias = np.array([values.get(f"bias_{c}", 0.0) for c in GYRO + ACCEL])
@@ -288,14 +294,18 @@ def simulate_exact(rig: Rig, truth: Truth, effects: Mapping[str, object] | None 
     y_filt = np.empty_like(y_fine)
     y_filt[:, :3] = instrument.apply_filter(t_fine, y_fine[:, :3], delay)
     y_filt[:, 3:] = instrument.apply_filter(t_fine, y_fine[:, 3:], acc_delay)
-    k = np.rint((t_sample - t_fine[0]) * fine_rate).astype(int)
-    y = y_filt[k]
+    if jitter:
+        from scipy.interpolate import CubicSpline
+        y = CubicSpline(t_fine, y_filt, axis=0)(t_sample)
+    else:
+        k = np.rint((t_sample - t_fine[0]) * fine_rate).astype(int)
+        y = y_filt[k]
     y[:, :3] *= _channels(effects.get("gyro-scale"), GYRO, 1.0)
     y[:, 3:] *= _channels(effects.get("accel-scale"), ACCEL, 1.0)
     rng = np.random.default_rng(seed)
     y = instrument.measure(y, np.asarray(rig.resolution), rng, truth.noise_scale, bias=bias)
     t_acq = t_sample * clock
-    t = np.arange(n) / truth.rate if clock == 1.0 else t_acq - rig.filter_delay   # exact sample times
+    t = np.arange(n) / truth.rate if clock == 1.0 and not jitter else t_acq - rig.filter_delay
     meta = {"source": "simulation", "physics": "exact", "seed": str(seed),
             "effects": ",".join(f"{k}={v}" for k, v in effects.items())}
     return ImuSeries(t, y, t_acq, meta)
