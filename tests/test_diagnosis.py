@@ -150,3 +150,89 @@ def test_a_whole_log_fits_without_a_window():
     assert res.converged and res.model == default_model(rig)
     for n in ("r", "Iy_B", "Iz_B"):
         assert abs((res.params[n].value - truth.values[n]) / res.sigma[n]) < 3.0, n
+
+
+# --------------------------------------------------------------------------- the commands
+
+def _recording(tmp_path, effects, name, seed=61, physics_rig=None):
+    from station.io.recording import RecordingWriter
+    rig, truth = rig_truth()
+    series = simulate_exact(rig, truth, effects, seed=seed)
+    out = tmp_path / name
+    with RecordingWriter(out, rig, {"driver": "test"}) as w:
+        w.write_series(series)
+    return out
+
+
+def test_station_fit_refuses_rates_logged_in_deg_s(tmp_path, capsys):
+    """Acceptance: `station fit` on the deg/s log declared rad/s exits non-zero with one line naming it."""
+    from station.cli import main
+    out = _recording(tmp_path, {"gyro-scale": 180 / np.pi}, "deg.mcap")
+    code = main(["fit", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err[-1].startswith("error:") and "deg/s" in err[-1] and "Traceback" not in "".join(err)
+
+
+def test_station_fit_says_when_the_model_does_not_explain_the_data(tmp_path, capsys):
+    """The linear model on an ordinary push: the table, then one line naming the channel and the
+    remedy, "model_mismatch" in the JSON, exit code 4; the recording untouched."""
+    from station.cli import main
+    out = _recording(tmp_path, {}, "push.mcap")
+    before = out.read_bytes()
+    code = main(["fit", str(out), "--model", "linear", "--json"])
+    captured = capsys.readouterr()
+    obj = __import__("json").loads(captured.out)
+    assert code == 4
+    assert obj["model_mismatch"]["channel"] == "p" and obj["model_mismatch"]["ratio"] > 10
+    last = captured.err.strip().splitlines()[-1]
+    assert last.startswith("error: the model does not explain the data: the p residual") and "station diagnose" in last
+    assert out.read_bytes() == before
+    assert main(["fit", str(out)]) == 0      # the default model explains it
+
+
+def test_station_diagnose_json_contract(tmp_path, capsys):
+    import json
+    from station.cli import main
+    out = _recording(tmp_path, {"lateral-friction": 1e-3}, "friction.mcap", seed=62)
+    assert main(["diagnose", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert {"base_model", "final_model", "accepted", "steps", "candidates", "unexplained", "fit"} <= set(d)
+    assert d["accepted"] == ["lateral-friction"] and d["final_model"] == d["base_model"] + "+lateral-friction"
+    step = d["steps"][0]
+    assert {"accepted", "statistic", "p_value", "delta_aic", "residual_rms_before", "residual_rms_after",
+            "shift_sigma"} <= set(step)
+    assert step["p_value"] < 1e-3 and step["delta_aic"] < 0 and set(step["shift_sigma"]) >= {"r", "Iy_B", "Iz_B"}
+    assert [c["name"] for c in d["candidates"]][0] == "lateral-friction"
+    assert all({"name", "statistic", "p_value"} <= set(c) for c in d["candidates"])
+    assert d["fit"]["model"] == d["final_model"] and d["fit"]["converged"]
+    # the text report names the cause and the gain
+    assert main(["diagnose", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "accepted lateral-friction" in text and "final model:" in text
+
+
+def test_station_diagnose_bad_input_is_one_line(tmp_path, capsys):
+    from station.cli import main
+    assert main(["diagnose", str(tmp_path / "none.mcap")]) == 2
+    assert capsys.readouterr().err.strip().startswith("error:")
+    out = _recording(tmp_path, {}, "short.mcap")
+    assert main(["diagnose", str(out), "--from", "0", "--to", "2"]) == 2
+    assert "too short" in capsys.readouterr().err
+
+
+def test_replay_with_diagnose_shows_the_spectra_in_rerun(tmp_path):
+    """`station replay --diagnose`: the diagnosis stored with the swing's fit, and the residual
+    spectra before and after in the .rrd."""
+    import json
+    from rrd import read_rrd
+    from station.live.session import run_replay
+    out = _recording(tmp_path, {"lateral-friction": 1e-3}, "live.mcap", seed=63)
+    rrd = tmp_path / "live.rrd"
+    fits = tmp_path / "fits.json"
+    run_replay(out, None, "save", str(rrd), fits_out=fits, diagnose=True, status_stream=None, result_stream=None)
+    [entry] = json.loads(fits.read_text())
+    assert entry["diagnosis"]["accepted"] == ["lateral-friction"]
+    rows = read_rrd(rrd)
+    for which in ("before", "after"):
+        assert rows.get(f"fit/0/diagnosis/spectrum/{which}/ay", 0) > 100, sorted(r for r in rows if "diagnosis" in r)
+    assert rows.get("fit/0/diagnosis/report", 0) == 1

@@ -456,3 +456,20 @@ def test_latest_recording_none(tmp_path):
 def test_latest_recording_missing_directory(tmp_path):
     with pytest.raises(RecordingError, match="recordings directory not found"):
         latest_recording(tmp_path / "nope")
+
+
+def test_a_rig_changed_in_code_is_recorded_as_it_is_now(tmp_path):
+    """A preset changed with dataclasses.replace keeps the preset's file text; the recording must
+    hold the rig's values, not that text (the arms' mass once came back as the preset's 15 kg)."""
+    import dataclasses
+    rig = dataclasses.replace(load_preset("beaver"), arm_mass=None, pendulum_length=2.6)
+    out = tmp_path / "changed.mcap"
+    with RecordingWriter(out, rig, {"driver": "test"}) as w:
+        w.write(0.0, 0.05, [0.0] * 5 + [-9.81])
+    back = read_recording(out).rig
+    assert back.arm_mass is None and back.pendulum_length == 2.6
+    same = load_preset("beaver")
+    out2 = tmp_path / "same.mcap"
+    with RecordingWriter(out2, same, {"driver": "test"}) as w:
+        w.write(0.0, 0.05, [0.0] * 5 + [-9.81])
+    assert read_recording(out2).rig.text == same.text      # an unchanged rig keeps its file's text

@@ -108,12 +108,9 @@ def test_initial_state_lsq_recovers_the_simulated_initial_state():
         assert abs(got[name] - undamped.values[name]) < 2e-6, name
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="initial_state_lsq returns the least-squares correction to a rate bias's start "
-                          "value as the bias; start_parameters starts biases at 0, where the two agree")
 def test_initial_state_lsq_returns_biases_not_their_corrections():
-    """A known defect, kept as evidence: rate biases started away from zero (a refit from a previous
-    fit's estimates) come back as the small correction (~4e-7 rad/s here), not the bias (2e-4 rad/s)."""
+    """Rate biases started away from zero (a refit from a previous fit's estimates) come back as the
+    bias (2e-4 rad/s here), not as the small correction to their start (~4e-7 rad/s, a former defect)."""
     rig, undamped, series = undamped_swing()
     ps = truth_parameters(rig, undamped)  # the rate biases start at their true values
     got = initial_state_lsq(get_variant("linear"), ps, series, rig)

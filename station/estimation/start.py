@@ -133,7 +133,10 @@ def orientation_from_gravity(rig: Rig, series: ImuSeries) -> dict[str, float]:
 
 def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, rig: Rig,
                       grid: Grid | None = None) -> dict[str, float]:
-    """Initial state and free rate biases by weighted linear least squares, damping set to zero."""
+    """Initial state and free rate biases by weighted linear least squares, damping set to zero.
+
+    Returns values (not corrections): a rate bias started away from zero, as in a refit from a
+    previous fit's estimates, comes back as the bias the data give."""
     names = list(INITIAL_STATE)
     vals = params.values()
     for n in DAMPING:
@@ -163,7 +166,10 @@ def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, r
     scale[scale == 0] = 1.0
     An = Amat / scale
     sol = (np.linalg.pinv(An.T @ An, rcond=1e-12, hermitian=True) @ (An.T @ b)) / scale
-    return dict(zip(names + bias_names, map(float, sol)))
+    # the initial state was set to zero, so its solution is the value; the biases kept their start
+    # values in y0, so their solution is a correction to that start
+    start = np.array([0.0] * len(names) + [vals[n] for n in bias_names])
+    return dict(zip(names + bias_names, map(float, start + sol)))
 
 
 MAX_SWING_ANGLE = 0.8

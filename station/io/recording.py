@@ -72,6 +72,18 @@ def _ns(t: float) -> int:
     return max(0, round(t * 1e9))
 
 
+def _rig_text(rig: Rig) -> str:
+    """The rig file text to attach: the one the rig was read from if it still says what the rig
+    holds (a rig changed in code keeps its old text: dataclasses.replace), else dump_rig(rig)."""
+    if rig.text is not None:
+        try:
+            if parse_rig(rig.text, rig.source or "<rig>") == rig:
+                return rig.text
+        except Exception:  # noqa: BLE001 - an unreadable text is replaced by the values' own
+            pass
+    return dump_rig(rig)
+
+
 def rig_metadata(rig: Rig) -> dict[str, str]:
     """Every rig value flattened to strings, the unit in each key (metadata record station.rig)."""
     out = {
@@ -122,7 +134,7 @@ class RecordingWriter:
             SCHEMA_NAME, "jsonschema", json.dumps(IMU_SAMPLE_SCHEMA).encode())
         self._channel = self._writer.register_channel(TOPIC, "json", schema_id)
         now = time.time_ns()
-        text = rig.text if rig.text is not None else dump_rig(rig)
+        text = _rig_text(rig)
         self._writer.add_attachment(now, now, RIG_ATTACHMENT, RIG_MEDIA_TYPE, text.encode())
         recording = {
             "format_version": FORMAT_VERSION,

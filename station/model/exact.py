@@ -325,7 +325,15 @@ def imu_outputs(s, p, fc, c_mb, bias, y):
     dt = s.dtype
     x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
     _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
-    # the IMU point: recompute its Jacobian from O's (reuse the P' slots)
+    imu_at(x, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y)
+
+
+@numba.njit(cache=True)
+def imu_at(x, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y):
+    """The IMU outputs y (6) in F_M of the body at x, xd, xdd (6 each) with rotation R, rate
+    Jacobian Jw and bias dJw, rates w (state_kinematics): C_MB omega_B and
+    C_MB (R_IB^T (J_I x'' + dJ_I) - g R_IB^T e_z), plus bias (6)."""
+    dt = x.dtype
     kp = np.empty(2, dtype=dt)
     kp[0] = p[0]
     kp[1] = p[1]

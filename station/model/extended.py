@@ -25,12 +25,12 @@ from ..constants import G0
 from ..errors import StationError
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
-from . import forcing, generated
+from . import forcing
 from .contract import batch
 from .equations import DAMPING, DYNAMICS, STRUCTURE, observe
 from .exact import TAU_EPS, arm_ratios
 from .linear import LinearModel
-from .propagate import Grid, propagate, unique_rows
+from .propagate import Grid, propagate
 
 KINDS = ("structure", "forcing", "output", "timing", "status")
 
@@ -69,6 +69,16 @@ class Extension:
         """The (gyro, accelerometer) model times (B, N) [s] of samples whose times so far are tg, ta
         (B, N); t0 the first sample's time [s] (kind "timing")."""
         raise NotImplementedError
+
+
+def scale_channels(v: Mapping[str, np.ndarray], y: np.ndarray, bias: np.ndarray, channels: Sequence[str],
+                   first: int) -> np.ndarray:
+    """y (B, N, 6) with channels first.. scaled by (1 + k_<channel>) about their biases: a sensor
+    whose scale is off measures (1 + k) times the true signal, plus its bias."""
+    for j, c in enumerate(channels, start=first):
+        k = v[f"k_{c}"][:, None]
+        y[..., j] = (1 + k) * (y[..., j] - bias[:, None, j]) + bias[:, None, j]
+    return y
 
 
 EXTENSIONS: dict[str, type[Extension]] = {}
@@ -113,32 +123,15 @@ class ExtendedModel(LinearModel):
         return DYNAMICS + tuple(n for n in extra if n in v)
 
     # -- eq. (3) with the structure extensions ---------------------------------------------------
-    def matrices(self, v: dict[str, np.ndarray], rig: Rig):
-        """M, K (B,4,4) and jac (B,2,4); R_o from the parameter R_o (pendulum-length) if present,
-        the arms' dynamics from arm_mass (arm-dynamics) with the rig file's arm c.g. and inertia."""
+    def arm_geometry(self, v, b: int, rig: Rig):
+        """R_o from the parameter R_o (pendulum-length) if present; the arms' dynamics from arm_mass
+        (arm-dynamics) with the rig file's arm c.g. and inertia."""
         if not ({"R_o", "arm_mass"} & set(v)):
-            return super().matrices(v, rig)
-        d, m = rig.half_separation, rig.mass
-        struct = np.stack([v[n] for n in self.structure_names(v)], -1)
-        first, inverse = unique_rows(struct)
-        k = first.size
-        M = np.empty((k, 4, 4), dtype=np.complex128)
-        K = np.empty((k, 4, 4), dtype=np.complex128)
-        jac = np.empty((k, 2, 4), dtype=np.complex128)
-        for i, b in enumerate(first):
-            r, e, R_l = v["r"][b], v["e"][b], v["R_l"][b]
-            R_o = v["R_o"][b] if "R_o" in v else rig.pendulum_length
-            mk, mg = arm_ratios(m, R_o, v["arm_mass"][b], rig.arm_cg, rig.arm_inertia) if "arm_mass" in v \
-                else (0.0, 0.0)
-            M[i], K[i] = generated.arms_mass_stiffness(
-                R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0, mk, mg)
-            J = generated.cg_velocity_jacobian(R_o, r, e)
-            jac[i] = J[:2]
-            # the lateral sway's effective length: R_l in place of R_o (the arms' share scales alike)
-            M[i, 1, 1] *= (R_l / R_o) ** 2
-            K[i, 1, 1] *= R_l / R_o
-            jac[i, 1, 1] = J[1, 1] * R_l / R_o
-        return M[inverse], K[inverse], jac[inverse]
+            return super().arm_geometry(v, b, rig)
+        R_o = v["R_o"][b] if "R_o" in v else rig.pendulum_length
+        arms = arm_ratios(rig.mass, R_o, v["arm_mass"][b], rig.arm_cg, rig.arm_inertia) if "arm_mass" in v \
+            else (0.0, 0.0)
+        return R_o, arms
 
     # -- outputs -----------------------------------------------------------------------------------
     def _exact_parameters(self, v, rig: Rig, R_o) -> np.ndarray:

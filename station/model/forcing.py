@@ -21,8 +21,7 @@ import numba
 import numpy as np
 
 from .equations import damping, observe_sample
-from .exact import N_FORCING, TAU_EPS, _dynamics, _point, _solve, _work, state_kinematics
-from .generated_exact import exact_kinematics
+from .exact import N_FORCING, TAU_EPS, _dynamics, _solve, _work, imu_at, state_kinematics
 
 # layout of the per-member coefficient vector g (constants travel in it, not as compiled globals:
 # numba's cache would keep another module's old value)
@@ -151,39 +150,7 @@ def _exact_output(x, qdd, g, c_mb, bias, y):
     _solve(A2, rhs)
     xdd[0] = rhs[0]
     xdd[5] = rhs[1]
-    kp = np.empty(2, dtype=dt)
-    kp[0] = p[0]
-    kp[1] = p[1]
-    O = np.empty(3, dtype=dt)
-    JO = np.empty((3, 6), dtype=dt)
-    dJO = np.empty(3, dtype=dt)
-    exact_kinematics(xx, xd, kp, O, JO, dJO, R, Jw, dJw)
-    rho = np.empty(3, dtype=dt)
-    rho[0] = p[13]
-    rho[1] = p[14]
-    rho[2] = p[15]
-    JI = np.empty((3, 6), dtype=dt)
-    dJI = np.empty(3, dtype=dt)
-    _point(rho, R, JO, dJO, Jw, dJw, w, JI, dJI)
-    aI = np.empty(3, dtype=dt)
-    for i in range(3):
-        acc = dJI[i]
-        for k in range(6):
-            acc += JI[i, k] * xdd[k]
-        aI[i] = acc
-    aI[2] -= p[4]
-    fb = np.zeros(3, dtype=dt)
-    for i in range(3):
-        for j in range(3):
-            fb[i] += R[j, i] * aI[j]
-    for i in range(3):
-        acc_w = bias[i]
-        acc_f = bias[3 + i]
-        for j in range(3):
-            acc_w += c_mb[i, j] * w[j]
-            acc_f += c_mb[i, j] * fb[j]
-        y[i] = acc_w
-        y[3 + i] = acc_f
+    imu_at(xx, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)

@@ -96,8 +96,8 @@ class LinearModel(Variant):
         Eq. (3) from station.model.generated (derived, not typed); the lateral sway's effective
         length R_l replaces R_o in its decoupled equation.
         """
-        R_o, d, m = rig.pendulum_length, rig.half_separation, rig.mass
-        struct = np.stack([v[n] for n in STRUCTURE], -1)
+        d, m = rig.half_separation, rig.mass
+        struct = np.stack([v[n] for n in self.structure_names(v)], -1)
         first, inverse = unique_rows(struct)
         k = first.size
         M = np.empty((k, 4, 4), dtype=np.complex128)
@@ -105,14 +105,30 @@ class LinearModel(Variant):
         jac = np.empty((k, 2, 4), dtype=np.complex128)
         for i, b in enumerate(first):
             r, e, R_l = v["r"][b], v["e"][b], v["R_l"][b]
-            M[i], K[i] = generated.linear_mass_stiffness(
-                R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0)
+            R_o, arms = self.arm_geometry(v, b, rig)
+            per_unit = (R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0)
             J = generated.cg_velocity_jacobian(R_o, r, e)
             jac[i] = J[:2]
-            M[i, 1, 1] = R_l ** 2
-            K[i, 1, 1] = G0 * R_l
             jac[i, 1, 1] = J[1, 1] * R_l / R_o
+            if arms is None:
+                M[i], K[i] = generated.linear_mass_stiffness(*per_unit)
+                M[i, 1, 1] = R_l ** 2
+                K[i, 1, 1] = G0 * R_l
+            else:
+                M[i], K[i] = generated.arms_mass_stiffness(*per_unit, *arms)
+                # the lateral sway's effective length: R_l in place of R_o (the arms' share scales alike)
+                M[i, 1, 1] *= (R_l / R_o) ** 2
+                K[i, 1, 1] *= R_l / R_o
         return M[inverse], K[inverse], jac[inverse]
+
+    def structure_names(self, v) -> tuple[str, ...]:
+        """The parameters that shape M, K and jac (eq. (3) and (4))."""
+        return STRUCTURE
+
+    def arm_geometry(self, v, b: int, rig: Rig):
+        """(R_o [m], arms) of batch member b: the rig file's arm length, and the arms' (mk, mg) or None
+        for massless arms (the paper's model; station.model.extended overrides it)."""
+        return rig.pendulum_length, None
 
     def system(self, v: dict[str, np.ndarray], rig: Rig) -> "System":
         """The state-space pieces of eq. (5) for a batch of parameter values (B,)."""

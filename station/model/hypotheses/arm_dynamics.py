@@ -27,3 +27,9 @@ class ArmDynamics(Extension):
             return [_p("arm_mass", rig.arm_mass, "kg", "mass of each pendulum arm", "fixed",
                        "weighed: the rig file's arm_mass", (0.0, np.inf))]
         return [_p("arm_mass", 0.0, "kg", "mass of each pendulum arm", bounds=(0.0, np.inf))]
+
+    def start_points(self, rig, series, base_values):
+        """Arms of 0.5 % of the suspended mass: the null value 0 lies on the bound, where a
+        Gauss-Newton step that wants less mass is clipped and the refit stops short (the arms'
+        mass trades against r and Iy_B along a long valley)."""
+        return [({"arm_mass": 0.005 * rig.mass}, rig, series)]

@@ -5,7 +5,7 @@ in deg/s but declared rad/s, and 1/57.3 the reverse: the diagnosis names those a
 """
 from __future__ import annotations
 
-from ..extended import Extension, _p, register
+from ..extended import Extension, _p, register, scale_channels
 
 CHANNELS = ("p", "q", "r")
 
@@ -21,7 +21,4 @@ class GyroScale(Extension):
         return [_p(f"k_{c}", 0.0, "-", f"rate-gyro scale error of {c}: measured = (1 + k) true") for c in CHANNELS]
 
     def scale_outputs(self, v, y, bias):
-        for j, c in enumerate(CHANNELS):
-            k = v[f"k_{c}"][:, None]
-            y[..., j] = (1 + k) * (y[..., j] - bias[:, None, j]) + bias[:, None, j]
-        return y
+        return scale_channels(v, y, bias, CHANNELS, 0)

@@ -22,3 +22,8 @@ class LateralFriction(Extension):
 
     def parameters(self, rig):
         return [_p("mu_l", 0.0, "m/s^2", "Coulomb friction of the lateral hinges per unit mass", bounds=(0.0, np.inf))]
+
+    def start_points(self, rig, series, base_values):
+        """A friction of 1e-4 m/s^2: the null value 0 lies on the bound, where a step that wants
+        less is clipped."""
+        return [({"mu_l": 1e-4}, rig, series)]
