@@ -1,9 +1,14 @@
 """Real data: Crazyflie BaseModel yaw swings on a bifilar pendulum (gyro only, ~31 Hz, irregular).
 
-Each run is imported with the column map of docs/realdata.md and fitted with the gyro-only yaw
-configuration documented there; Iz_B must lie within 5 % of the value upstream found from periods
-(docs/realdata.md, shared/realdata/crazyflie-bifilar/README.md), and within 1 % of our own
-period-based estimate I = m g (D T)^2 / (16 pi^2 l).
+Each run is imported with the column map of docs/realdata.md and fitted twice:
+- with the gyro-only yaw configuration documented there (`yaw_fit`, parameters fixed): Iz_B must lie
+  within 5 % of the value upstream found from periods (docs/realdata.md,
+  shared/realdata/crazyflie-bifilar/README.md), and within 1 % of our own period-based estimate
+  I = m g (D T)^2 / (16 pi^2 l);
+- with the default statuses (`fit_swing`, as `station fit` runs it; the station's default model and
+  the paper's linear one): the estimator must recognise what a gyro-only yaw swing does not
+  determine, hold it, converge, and report the yaw inertia the data do determine
+  (test_crazyflie_default_statuses).
 
 The data live outside the repository: ../shared/realdata/crazyflie-bifilar beside the clone, or the
 directory named by the environment variable STATION_REALDATA (conftest.realdata_dir; the tests skip,
@@ -11,13 +16,15 @@ saying so, when neither is there).
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import realdata_dir
-from station.estimation import fit
+from station.estimation import default_model, fit, fit_swing
+from station.estimation.identifiability import YAW_SHARE
 from station.io.importers import import_csv, parse_map
 from station.constants import G0
 from station.model import get_variant
@@ -79,3 +86,68 @@ def test_crazyflie_yaw_inertia(realdata, axis, run):
     assert {"x_M", "z_M", "R_l"} <= set(result.identifiability.unaffected)
     for name in result.identifiability.unaffected:
         assert result.params[name].status == "excluded"
+
+
+# --- default statuses: what the data do not determine is held ---------------------------------------
+
+MODELS = {"default": None, "linear": "linear"}
+UPSTREAM_TOL = {"default": 0.05, "linear": 0.07}
+"""|Iz_B / upstream - 1| and |I_psi / upstream - 1| allowed with the default statuses. Upstream's
+values come from the small-angle period formula with D = 30 mm known to about 1 mm: +-7 % in I
+(docs/realdata.md), the linear model's bound. The default model (exact kinematics: these swings
+reach 0.25-0.4 rad) is held to the 5 % of the fixed-parameter fits. Measured: Iz_B -4.9 .. +2.3 %
+(linear), -4.2 .. +1.1 % (default); I_psi -4.8 .. +2.5 %, -1.7 .. +1.1 %."""
+PERIOD_TOL = 0.03
+"""|I_psi / period_inertia - 1| allowed for the default model: I_psi is what the period measures,
+less the period's amplitude bias (0.4-1 %, docs/realdata.md) that the exact kinematics remove, and
+moved by the free pitch states by up to 2.5 % (Iyy-4). Measured -1.4 .. +2.5 %."""
+
+
+@functools.lru_cache(maxsize=None)
+def default_fit(axis: str, run: int, model: str):
+    rig = load_rig(RIGS / f"crazyflie-{axis.lower()}.toml")
+    series = import_csv(DATA / "BaseModel" / f"BaseModel_{axis}_Log-{run}.csv", rig, MAPS)
+    _, result = fit_swing(series, rig, model=MODELS[model])
+    return rig, series, result
+
+
+@pytest.mark.parametrize("model", list(MODELS))
+@pytest.mark.parametrize("axis,run", RUNS, ids=[f"{a}-{k}" for a, k in RUNS])
+def test_crazyflie_default_statuses(realdata, axis, run, model):
+    """No parameter fixed: the fit converges (before the held directions, 3 of the 8 linear fits
+    and 5 of the 8 default-model fits ran to the iteration limit), e is reported as not determined
+    (a held direction, or one dropped below the SVD threshold, with e among its leading
+    components), and the typed finding carries I_psi = Iz_B d^2/(d^2 - e^2), the yaw inertia the
+    period determines, with a finite value and sigmas (sigma: the fit's; sigma_held: with the held
+    directions fixed); Iz_B and I_psi lie within UPSTREAM_TOL of upstream, I_psi within PERIOD_TOL
+    of our period estimate (default model). The measured values are in docs/realdata.md."""
+    rig, series, res = default_fit(axis, run, model)
+    assert res.model == (default_model(rig) if MODELS[model] is None else "linear")
+    assert res.converged, res.reason
+
+    ident = res.identifiability
+    with_e = [x for x in (*ident.held, *ident.dropped) if abs(x.direction.get("e", 0.0)) >= YAW_SHARE]
+    assert with_e
+    (comb,) = [x.determined for x in with_e if x.determined is not None]
+    assert comb.name == "Iz_B*d^2/(d^2-e^2)" and comb.unit == "kg m^2"
+    assert np.isfinite(comb.value) and 0.0 < comb.sigma < np.inf and np.isfinite(comb.sigma_corrected)
+    assert 0.0 < comb.sigma_held <= comb.sigma * (1.0 + 1e-6)  # fixing the held directions can only narrow it
+    e, iz = res.params["e"].value, res.params["Iz_B"].value
+    d2 = rig.half_separation ** 2
+    assert comb.value == pytest.approx(iz * d2 / (d2 - e * e), rel=1e-12)
+
+    tol = UPSTREAM_TOL[model]
+    assert abs(iz / UPSTREAM[axis] - 1.0) < tol, f"Iz_B {iz:.4g} kg m^2, upstream {UPSTREAM[axis]:.4g}"
+    assert abs(comb.value / UPSTREAM[axis] - 1.0) < tol, f"I_psi {comb.value:.4g}, upstream {UPSTREAM[axis]:.4g}"
+    if model == "default":
+        period = period_inertia(series, rig, YAW_AXIS[axis][0])
+        assert abs(comb.value / period - 1.0) < PERIOD_TOL, (comb.value, period)
+
+    for h in ident.held:  # typed: where it was held, how far from linear, at which values
+        assert h.leading() and h.values and 0 <= h.iteration < res.iterations
+        assert np.isinf(h.linearity) or abs(h.linearity - 1.0) > 1.0
+        for n in h.values:
+            assert n in res.history[h.iteration].values
+    if ident.held:
+        assert any(w.startswith("directions the data do not determine (held") for w in res.warnings)
+    assert not any(w.startswith("not converged") for w in res.warnings)

@@ -272,3 +272,67 @@ def test_levenberg_marquardt_steps_rescue_a_start_far_from_the_optimum(beaver, m
         assert abs(res.params[n].value - truth.values[n]) < 3.0 * res.sigma[n], n
     assert any(spy.full_step(res, i)["Iy_B"] < 0.0 for i in range(len(taken)))
     assert_within_bounds(res, ps)
+
+
+# --- held directions ------------------------------------------------------------------------------
+
+def test_a_held_direction_constrains_every_step_and_the_covariance(beaver):
+    """solver._decompose with held constraints c (here two: e alone, and a mix of r and Iy_B): every
+    candidate step dp satisfies c^T dp = 0, the pseudo-inverse (the covariance) is annihilated by
+    c, and without constraints the decomposition is the plain one, bit for bit."""
+    from station.estimation.problem import information
+    rig, truth, series = beaver
+    mdl = get_variant("linear")
+    prob = Problem(mdl, series, rig)
+    ps = start_parameters(mdl, rig, series, prob.grid)
+    free = ps.free_names()
+    y, S = prob.evaluate(ps, free)
+    v = prob.residuals(y)
+    Mi, g = information(S, v, prob.noise_var(v), prob.mask)
+    C = np.zeros((len(free), 2))
+    C[free.index("e"), 0] = 1.0
+    C[free.index("r"), 1], C[free.index("Iy_B"), 1] = 3.0, -1e-3
+    dec = solver._decompose(Mi, FitOptions().svd_threshold, C)
+    assert dec[1].shape == (len(free), len(free) - 2) and dec[3].shape == (len(free) - 2, len(free))
+    for cand in solver._steps(dec, g):
+        scale = np.abs(C).T @ np.abs(cand)
+        assert np.all(np.abs(C.T @ cand) <= 1e-12 * scale)
+    cov, dropped = solver.pseudo_inverse(dec, free)
+    assert np.all(np.abs(C.T @ cov) <= 1e-12 * (np.abs(C).T @ np.abs(cov)))
+    assert dropped == ()
+    plain = solver._decompose(Mi, FitOptions().svd_threshold)
+    for a, b in zip(plain, solver._decompose(Mi, FitOptions().svd_threshold, np.zeros((len(free), 0)))):
+        assert np.array_equal(a, b)
+
+
+def test_the_linearity_probe_is_one_for_a_quadratic_cost():
+    """solver._probe on a cost that is exactly the quadratic model of J (lambda = 1 along every
+    direction: none is held) and on one with a quartic term along the weakest direction (held,
+    lambda > 2), and a direction below the SVD threshold (held without probing, lambda = inf)."""
+    rng = np.random.default_rng(0)
+    n = 5
+    A = rng.standard_normal((n, n))
+    Mi = A @ A.T + np.diag([1e-6, 1.0, 2.0, 3.0, 4.0])
+    g = rng.standard_normal(n)
+    p0 = rng.standard_normal(n)
+    opts = FitOptions()
+    bounds = (np.full(n, -np.inf), np.full(n, np.inf))
+    dec = solver._decompose(Mi, opts.svd_threshold)
+
+    def quadratic(p):
+        dp = p - p0
+        return 0.5 * dp @ Mi @ dp - g @ dp
+
+    assert solver._probe(dec, Mi, g, p0, 0.0, bounds, quadratic, n, opts) == []
+    d, U, s, Vt, keep = dec
+    k = int(np.argmin(s))
+    w = Vt[k] * d * np.sqrt(s[k])  # w^T delta_k = 1 at one sigma along direction k
+
+    def quartic(p):
+        return quadratic(p) + 3.0 * (w @ (p - p0)) ** 4
+
+    ((held, lam),) = solver._probe(dec, Mi, g, p0, 0.0, bounds, quartic, n, opts)
+    assert held == k and lam == pytest.approx(7.0)
+    singular = (d, U, np.where(np.arange(n) == k, 1e-12 * s.max(), s), Vt, keep)
+    ((held, lam),) = solver._probe(singular, Mi, g, p0, 0.0, bounds, quadratic, n, opts)
+    assert held == k and np.isinf(lam)

@@ -16,8 +16,8 @@ from ..model import get_variant
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
 from ..series import CHANNELS, ImuSeries
-from .identifiability import (HeldDirection, Identifiability, correlated_pairs, determined_combination,
-                              linearity_finding, render)
+from .identifiability import (YAW_SHARE, DroppedDirection, HeldDirection, Identifiability, correlated_pairs,
+                              linearity_finding, pair_combination, render, yaw_combination)
 from .problem import Problem, check_series
 from .result import FitResult, Iteration, LabelledMatrix
 from .solver import FitOptions, Solution, SwingTerm, solve
@@ -42,12 +42,13 @@ def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndar
     sigma_c = dict(zip(names, np.sqrt(np.maximum(np.diag(sub_c), 0.0))))
     dsd = np.sqrt(np.maximum(np.diag(sub), 1e-300))
     corr = sub / np.outer(dsd, dsd)
-    held = tuple(_held_here(h, to_local, ps, names, sub, sub_c, prob.rig.half_separation) for h in sol.held)
+    cond = sub if sol.conditional is None else sol.conditional[np.ix_(idx, idx)]
+    dropped, held = _undetermined(sol, ps, names, (sub, sub_c, cond), prob.rig.half_separation)
     in_held = {n for h in held for n, _ in h.leading(k=len(h.direction))}
     ident = Identifiability(
         unaffected=sol.unaffected,
         correlated=correlated_pairs(names, corr, opts.correlation_warning),
-        dropped=sol.dropped,
+        dropped=dropped,
         weak=linearity_finding(ps.values(), sigma, in_held),
         threshold=opts.correlation_warning,
         held=held)
@@ -67,16 +68,30 @@ def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndar
         warnings=render(ident, sol.converged, sol.reason))
 
 
-def _held_here(h: HeldDirection, to_local: dict[str, str], ps: ParameterSet, names: tuple[str, ...],
-               cov: np.ndarray, cov_c: np.ndarray, half_separation: float) -> HeldDirection:
-    """A held direction of the (joint) solution in one swing's local names, with the combination
-    the data determine (identifiability.determined_combination)."""
-    def local(m: dict[str, float]) -> dict[str, float]:
-        return {to_local[g]: x for g, x in m.items() if g in to_local}
-    h = replace(h, direction=local(h.direction), sigma_step=local(h.sigma_step), values=local(h.values))
+def _undetermined(sol: Solution, ps: ParameterSet, names: tuple[str, ...],
+                  covariances: tuple[np.ndarray, np.ndarray, np.ndarray], half_separation: float
+                  ) -> tuple[tuple[DroppedDirection, ...], tuple[HeldDirection, ...]]:
+    """The solution's dropped and held directions (in the solution's names, as every swing of a
+    joint fit shares them) with what the data determine instead, in one swing's terms: the yaw
+    combination I_psi on the direction with the largest e component (at least YAW_SHARE), a pair
+    combination on the other held ones where it can be named.
+
+    covariances : the swing's Cramer-Rao and corrected covariances, and the Cramer-Rao one with the
+        held directions fixed (identifiability.yaw_combination)
+    """
+    dropped, held = list(sol.dropped), list(sol.held)
+    values = ps.values()
     units = {p.name: p.unit for p in ps}
-    return replace(h, determined=determined_combination(h, ps.values(), names, cov, cov_c, units,
-                                                        half_separation))
+    held = [replace(h, determined=pair_combination(h, values, names, covariances, units)) for h in held]
+    weights = [abs(x.direction.get("e", 0.0)) for x in (*held, *dropped)]
+    if weights and max(weights) >= YAW_SHARE and "Iz_B" in names:
+        k = int(np.argmax(weights))
+        yaw = yaw_combination(values, names, covariances, units["Iz_B"], half_separation)
+        if k < len(held):
+            held[k] = replace(held[k], determined=yaw)
+        else:
+            dropped[k - len(held)] = replace(dropped[k - len(held)], determined=yaw)
+    return tuple(dropped), tuple(held)
 
 
 def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,

@@ -44,7 +44,9 @@ class FitResult:
     noise_std : estimated measurement-noise standard deviation per channel
     residual_rms : RMS of the residuals per channel
     identifiability : what the data do not determine (typed: unaffected parameters, correlated
-        pairs, dropped combinations, weak linearisation)
+        pairs, dropped combinations, directions held during the iterations with the combinations the
+        data determine instead, with their bounds, weak linearisation); sigma, covariance and
+        correlation are the data's linearised bounds whether or not directions were held
     warnings : the plain-language lines shown to a user, rendered from the typed findings
     """
 

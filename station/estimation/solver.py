@@ -27,38 +27,52 @@ quadratic model is the valley's tangent, creeps along it by a fraction of a nat 
 without converging. The solver recognises this in two steps (constants in FitOptions):
 
 1. Creeping (`_creeping`). After an accepted step, with the predicted decrease of the full
-   Gauss-Newton step Delta_pred = g^T Mi^+ g / 2 [nats] and the actual one Delta_J [nats]:
+   Gauss-Newton step Delta_pred = g^T Mi^+ g / 2 [nats] and the actual decrease Delta_J [nats]:
 
-       Delta_pred > hold_decrease  and  Delta_J < hold_ratio Delta_pred  and  step < hold_step
+       Delta_pred > hold_decrease,   Delta_J < hold_ratio Delta_pred,   step < hold_step
 
-   The predicted gain is significant (above 1/2 nat, one standard deviation of the likelihood:
-   2 Delta J = 1 is chi^2_1 at one sigma), the step realised less than a quarter of it (the
-   trust-region convention for a poor quadratic model), and yet no parameter moved by as much as
-   its own sigma: the linearisation fails inside its own confidence region. Far from the optimum
-   (steps of many sigma) a poor ratio is ordinary nonlinearity, left to the line search.
-2. Probing (`_probe`), at the next iteration's point: for each direction v_k of the normalised
-   information matrix (singular value s_k), weakest first, the one-sigma displacement
-   delta_k = D^-1 v_k / sqrt(s_k) (D = sqrt(diag Mi); delta_k^T Mi delta_k = 1) is tried both ways:
+   The promised gain is significant (above 1/2 nat: 2 Delta J = 1 is chi^2_1 at one sigma), the
+   step realised less than a quarter of it (the trust-region convention for a poor quadratic
+   model), and no parameter moved by as much as its own sigma. One such step is ordinary
+   nonlinearity on the way to the optimum, which the line search and the Levenberg-Marquardt
+   damping handle; hold_patience (2) of them in a row are Gauss-Newton failing again and again in
+   the same place: creeping. A line search that finds no decrease at all, with Delta_pred above
+   hold_decrease, counts as creeping at once.
+2. Probing (`_probe`), at the point reached: every direction v_k of the normalised information
+   matrix (singular value s_k) is displaced by its linearised one sigma,
+   delta_k = D^-1 v_k / sqrt(s_k) (D = sqrt(diag Mi), so delta_k^T Mi delta_k = 1), both ways:
 
        lambda_k = [J(p + delta_k) + J(p - delta_k) - 2 J(p)] / [q(+) + q(-)]        [-]
 
-   with q the quadratic model's change (q(+) + q(-) = 1 nat unless a bound clips the probe).
-   lambda_k = 1 for a cost that is quadratic over one sigma; lambda_k - 1 is, to leading order, the
-   squared whitened second-order term of the outputs at one sigma (Bates & Watts' curvature) minus
-   the residuals' projection on it. |lambda_k - 1| > hold_linearity (the quadratic model wrong by
-   more than its own prediction within one sigma; lambda = inf where the probe diverges) holds the
-   direction; the search stops at the first direction that passes (the stronger ones have shorter
-   sigmas), and at most hold_fraction of the free parameters' directions are held.
+   q the quadratic model's change, -g^T delta + delta^T Mi delta / 2 (q(+) + q(-) = 1 nat unless a
+   bound clips the probe). lambda_k = 1 for a cost that is quadratic over one sigma; to leading
+   order lambda_k - 1 = |H_k / 2|^2 - v^T H_k, H_k the outputs' second difference over the probe
+   (whitened: Bates & Watts' curvature at one sigma) and v the whitened residuals. A direction with
+   |lambda_k - 1| > hold_linearity, where the quadratic model is wrong by more than its own
+   prediction inside one sigma, is not determined by these data in the sense the Cramer-Rao bound
+   and the Gauss-Newton step assume: it is held. Directions below the SVD threshold are held
+   without probing (lambda = inf; so is a probe at which the model diverges), at most
+   hold_fraction of the free parameters' directions in all, the weakest first.
+
+lambda alone does not decide: the Beaver's e direction has lambda ~ 30 at the optimum with the
+accelerometers (a parameter-effects curvature) and Gauss-Newton converges there in 3 steps with
+honest bounds; only a creeping fit is probed, so a fit that converges without creeping is not
+touched.
 
 A held direction is a constraint c^T dp = 0 on every later step, c = D v_k (the normalised metric
-when it was held): the parameters keep their values along it. The information matrix is reduced to
+when it was held): the parameters keep their current values along it (the held values are
+reported; a start value would need a jump off the valley). The information matrix is reduced to
 the complement of the held constraints (an orthonormal basis B of it in the normalised coordinates:
-Mi_r = B^T Mi_n B) before the SVD; the steps, the Cramer-Rao bounds and the correlations are then
-those of the fit with the held combinations fixed (Cov = B Mi_r^+ B^T, conditional on them), and a
-function the data determine (gradient orthogonal to the held direction) keeps its unconditional
-bound. Without a held direction every step is the plain modified Gauss-Newton one, number for
-number. The probes cost two model evaluations (outputs only) per direction probed, and only in
-iterations after a creeping step.
+Mi_r = B^T Mi_n B) before the SVD, and the iterations converge in the determined directions.
+Holding steers the iterations only: the reported covariance stays the pseudo-inverse of the whole
+information matrix at the end (large along the held directions: the data's linearised bounds, as
+without holding). The conditional covariance with the held directions fixed,
+D^-1 B Mi_r^+ B^T D^-1 (Solution.conditional), gives a determined combination its second bound,
+sigma_held: a function whose gradient is orthogonal to every held direction has the same bound
+either way; one that a held direction moves (the yaw inertia, through a held Iyz_B) has the larger
+sigma, and the difference says how much the held values matter. Without a held
+direction every step is the plain modified Gauss-Newton one, number for number. The probes cost two
+model evaluations (outputs only) per direction, and only where the fit creeps.
 
 Sensitivities are exact: each variant gives them beside its model (station.model.contract), by its
 tangent-linear model or by complex step. Finite differences appear only in the tests, as the check.
@@ -95,13 +109,14 @@ class FitOptions:
     svd_threshold : singular values of the normalised information matrix below this fraction of the
                     largest are dropped from the pseudo-inverse (condition number 1e10)
     correlation_warning : correlated pairs above this |rho| are reported
-    Held directions (the module docstring): a step is creeping when the full Gauss-Newton step predicts
-    more than hold_decrease [nats] (1/2: one sigma of the likelihood), the accepted step realised less
-    than hold_ratio of it (1/4, the trust-region convention) and moved no parameter by hold_step of its
-    sigma (1: inside the linearised confidence region); after a creeping step a direction is held when
-    its one-sigma linearity ratio lambda is off 1 by more than hold_linearity (1: the quadratic
-    model's error exceeds its own prediction), at most hold_fraction (1/2) of the free parameters.
-    hold = False switches the recognition off (the plain modified Gauss-Newton iterations).
+    Held directions (the module docstring): a step creeps when the full Gauss-Newton step predicts
+    more than hold_decrease [nats] (1/2: one sigma of the likelihood), the accepted step realised
+    less than hold_ratio of it (1/4, the trust-region convention) and moved no parameter by
+    hold_step of its sigma (1); after hold_patience (2) creeping steps in a row every direction is
+    probed, and held where its one-sigma linearity ratio lambda is off 1 by more than
+    hold_linearity (1: the quadratic model's error exceeds its own prediction), at most
+    hold_fraction (1/2) of the free parameters. hold = False switches the recognition off (the
+    plain modified Gauss-Newton iterations).
     """
 
     max_iterations: int = 40
@@ -114,6 +129,7 @@ class FitOptions:
     hold_decrease: float = 0.5
     hold_ratio: float = 0.25
     hold_step: float = 1.0
+    hold_patience: int = 2
     hold_linearity: float = 1.0
     hold_fraction: float = 0.5
 
@@ -155,6 +171,9 @@ class Solution:
     dropped : directions removed by the SVD threshold
     held : directions recognised as undetermined during the iterations and held (their `determined`
         combinations are left to station.estimation.fitting, which knows the rig)
+    conditional : where directions are held, the Cramer-Rao covariance with them fixed (n, n), for
+        the combinations the data determine; `covariance` stays that of the data (large along the
+        held directions): every parameter's sigma is its linearised bound, as without holding
     history : one Iteration per accepted step (index 0: the start)
     converged, reason : why the iterations stopped
     """
@@ -172,6 +191,7 @@ class Solution:
     converged: bool = False
     reason: str = ""
     held: tuple[HeldDirection, ...] = ()
+    conditional: np.ndarray | None = None
 
 
 def _decompose(Mi: np.ndarray, threshold: float, held: np.ndarray | None = None):
@@ -236,8 +256,8 @@ def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: 
     for k in np.argsort(s):
         if len(found) >= limit:
             break
-        lam = float("inf")
-        if s[k] > 0.0:
+        lam = float("inf")  # numerically singular: its one sigma has no meaning
+        if s[k] > opts.svd_threshold * s[0]:
             delta = Vt[k] / (np.sqrt(s[k]) * d)
             rise, quad = 0.0, 0.0
             with np.errstate(all="ignore"):
@@ -247,9 +267,8 @@ def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: 
                     quad += 0.5 * step @ Mi @ step - g @ step  # the quadratic model of J
             if np.isfinite(rise) and quad > 0.0:
                 lam = float(rise / quad)
-        if abs(lam - 1.0) <= opts.hold_linearity:
-            break
-        found.append((int(k), lam))
+        if abs(lam - 1.0) > opts.hold_linearity:
+            found.append((int(k), lam))
     return found
 
 
@@ -332,14 +351,14 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     hi = np.array([gps[n].bounds[1] for n in free])
     C = np.zeros((len(free), 0))  # the held directions' constraint covectors, c^T dp = 0
     held: list[HeldDirection] = []
-    probe_next = False
+    creeping = 0  # consecutive creeping steps
 
     def cost_at(p: np.ndarray) -> float:
         trial = dict(vals)
         trial.update(zip(free, p.tolist()))
         try:
             y_at, _ = evaluate_all(trial, sens=False)
-        except FitError:
+        except (FitError, ArithmeticError):  # a probe where the model diverges
             return float("inf")
         J_at = cost(residuals(y_at))
         return J_at if np.isfinite(J_at) else float("inf")
@@ -363,9 +382,9 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     for _ in range(opts.max_iterations):
         Mi, g = info(Ss, vs)
         dec = _decompose(Mi, opts.svd_threshold, C)
-        probed = probe_next
-        if probe_next:
-            probe_next = False
+        probed = creeping >= opts.hold_patience
+        if probed:
+            creeping = 0
             if hold_more(dec, Mi, g):
                 dec = _decompose(Mi, opts.svd_threshold, C)
         while True:
@@ -423,11 +442,17 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         if (rel < opts.cost_tol and step < 10 * opts.step_tol) or step < opts.step_tol:
             converged, reason = True, "cost change, parameter step or gradient below tolerance"
             break
-        probe_next = _creeping(0.5 * decrement, dJ, step, opts)
+        creeping = creeping + 1 if _creeping(0.5 * decrement, dJ, step, opts) else 0
 
     gps = gps.with_values(vals)
     Mi, _ = info(Ss, vs)
-    cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold, C), free)
+    cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold), free)
     mid = sum(coloured_middle(S, v, sw.prob.noise_var(v), sw.prob.mask) for sw, S, v in zip(swings, Ss, vs))
+    conditional = None
+    if held:
+        # the bounds as the data give them (large along the held directions), and, with the held
+        # directions fixed, those of the combinations the data determine; the dropped directions
+        # are those of the fit with them held (the held ones are reported as held)
+        conditional, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold, C), free)
     return Solution(gps, free, ys, vs, Ss, cov, cov @ mid @ cov, unaffected, dropped, history,
-                    converged, reason, tuple(held))
+                    converged, reason, tuple(held), conditional)

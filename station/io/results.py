@@ -45,7 +45,7 @@ def fit_to_json(result: FitResult, rig: Rig) -> dict[str, Any]:
     {"converged", "iterations", "model", "reason", "warnings",
      "parameters": {NAME: {"value", "sigma", "sigma_corrected", "unit", "status"}},
      "residual_rms": {CHANNEL: value},
-     "identifiability": {"unaffected", "correlated", "correlation_threshold", "dropped", "weak"},
+     "identifiability": {"unaffected", "correlated", "correlation_threshold", "dropped", "held", "weak"},
      "model_mismatch": null, or {"channel", "ratio", "limit", "text"}: residuals far above the
         resolution (station.estimation.workflow.mismatch; `station fit` then exits with code 4)}
 
