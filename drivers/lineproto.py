@@ -6,6 +6,7 @@ One ASCII line per sample (docs/line-protocol.md is the specification)::
 
     seq     0..65535, +1 per sample, wrapping         -> lost = (seq - seq_prev) mod 2^16 - 1
     t_us    acquisition time [us], uint32, wrapping   -> t_acq = unwrapped t_us * 1e-6 [s]
+            (a step the seq does not account for, a reset, a line out of order: drivers.counters)
     p q r   rates [rad/s]; ax ay az specific forces [m/s^2]; decimal, empty = not measured (NaN)
     CS      two hex digits, XOR of every byte between '$' and '*'
 
@@ -19,7 +20,7 @@ import re
 from collections import deque
 from collections.abc import Sequence
 
-from drivers.counters import SeqGaps, Unwrap
+from drivers.counters import DUPLICATE, JUMP, LATE, SEQ_WINDOW, DeviceClock
 from drivers.sample import DecoderStats, ImuSample
 
 MAX_LINE = 256
@@ -27,7 +28,7 @@ MAX_LINE = 256
 
 SEQ_MODULUS = 1 << 16
 T_US_MODULUS = 1 << 32
-_RECENT = 16  # lines remembered to spot a repeated (seq, t_us) that is not the immediate previous
+_RECENT = SEQ_WINDOW  # lines remembered to spot a repeated (seq, t_us) that is not the immediate previous
 
 _FIELDS = 9
 _NUMBER = re.compile(rb"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
@@ -81,8 +82,7 @@ class LineDecoder:
         self._line = bytearray()      # the line being received, from its '$'
         self._in_line = False
         self._in_garbage = False      # a run of garbage outside lines is counted once
-        self._clock = Unwrap(T_US_MODULUS)
-        self._seq = SeqGaps(SEQ_MODULUS)
+        self._clock = DeviceClock(1e6, T_US_MODULUS, SEQ_MODULUS)
         self._recent: deque[tuple[int, int]] = deque(maxlen=_RECENT)
 
     def feed(self, data: bytes) -> list[ImuSample]:
@@ -146,15 +146,18 @@ class LineDecoder:
         if (seq, t_us) in self._recent:
             self.stats.duplicates += 1
             return None
-        lost = self._seq.step(seq)
-        if lost is None:
+        stamp = self._clock.place(t_us, seq)
+        if stamp.kind == DUPLICATE:
             self.stats.duplicates += 1
             return None
+        self.stats.lost += stamp.lost
+        if stamp.kind == LATE:
+            self.stats.out_of_order += 1
+            return None
         self._recent.append((seq, t_us))
-        self.stats.lost += lost
+        self.stats.time_jumps += stamp.kind == JUMP
         self.stats.lines_ok += 1
-        t_acq = self._clock(t_us) / 1e6
-        return ImuSample.acquired(seq, t_acq, values, self.filter_delay)
+        return ImuSample.acquired(seq, stamp.t_acq, values, self.filter_delay)
 
     def _parse(self, line: bytes) -> tuple[int, int, list[float]] | None:
         # line = b"$" body b"*" CS CS [b"\r"] b"\n"

@@ -11,18 +11,22 @@ Messages used (MAVLink common dialect, v1 or v2 frames):
 SCALED_IMU is decoded only until the first HIGHRES_IMU arrives; from then on it is ignored, so one
 autopilot streaming both does not give two interleaved series. The packet seq (0..255) is counted per
 sender (system, component) over every packet it sends, so `lost` counts MAVLink packets of any type
-missing from that sender's sequence, and a repeated seq is a duplicate packet.
+missing from that sender's sequence, a repeated seq is a duplicate packet, and a packet counted lost
+that comes after a later one is late: an IMU sample in it is dropped (out_of_order). Both messages'
+times go through one drivers.counters.DeviceClock [us]: a step back, a reset or a long step forward
+starts a new segment; time_usec = 0 after a non-zero time means "no time" and the sample is dropped.
 """
 from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavcommon
 
-from drivers.counters import SeqGaps, Unwrap
+from drivers.counters import DUPLICATE, JUMP, LATE, DeviceClock, SeqGaps
 from drivers.sample import DecoderStats, ImuSample
 
 G_PER_MG = 9.80665e-3     # [m/s^2 per mG]
 RAD_PER_MRAD = 1e-3
 SEQ_MODULUS = 256
+BOOT_MS_MODULUS = (1 << 32) * 1000   # SCALED_IMU's time_boot_ms wraps at 2^32 ms [us]
 
 
 def request_interval_message(rate_hz: float, message: str = "HIGHRES_IMU", *,
@@ -60,7 +64,8 @@ class MavlinkDecoder:
         self.highres_seen = False
         self._mav = self._parser()
         self._seq: dict[tuple[int, int], SeqGaps] = {}
-        self._boot_ms = Unwrap(1 << 32)
+        self._clock = DeviceClock(1e6)      # [us]; time_usec is uint64 and does not wrap
+        self._lost_since = 0                # packets lost since the last IMU sample
 
     @staticmethod
     def _parser() -> mavcommon.MAVLink:
@@ -98,20 +103,31 @@ class MavlinkDecoder:
         if kind.startswith("UNKNOWN_"):
             return None             # not in the common dialect; its header is not decoded
         sender = (msg.get_srcSystem(), msg.get_srcComponent())
-        lost = self._seq.setdefault(sender, SeqGaps(SEQ_MODULUS)).step(msg.get_seq())
-        if lost is None:
+        order, lost = self._seq.setdefault(sender, SeqGaps(SEQ_MODULUS)).step(msg.get_seq())
+        if order == DUPLICATE:
             self.stats.duplicates += 1
             return None
         self.stats.lost += lost
+        self._lost_since += max(lost, 0)
         if kind == "HIGHRES_IMU" and msg.id == self.imu_id:
             self.highres_seen = True
-            t_acq = msg.time_usec / 1e6
+            raw, modulus = msg.time_usec, None
             values = (msg.xgyro, msg.ygyro, msg.zgyro, msg.xacc, msg.yacc, msg.zacc)
         elif kind == "SCALED_IMU" and not self.highres_seen:
-            t_acq = self._boot_ms(msg.time_boot_ms) / 1e3
+            raw, modulus = msg.time_boot_ms * 1000, BOOT_MS_MODULUS
             values = (msg.xgyro * RAD_PER_MRAD, msg.ygyro * RAD_PER_MRAD, msg.zgyro * RAD_PER_MRAD,
                       msg.xacc * G_PER_MG, msg.yacc * G_PER_MG, msg.zacc * G_PER_MG)
         else:
             return None
+        if order == LATE or (raw == 0 and self._clock.started):
+            self.stats.out_of_order += 1     # after a later sample, or no time stamp (0)
+            return None
+        self._clock.modulus = modulus
+        stamp = self._clock.place(raw, lost=self._lost_since)
+        if stamp.kind == LATE:
+            self.stats.out_of_order += 1
+            return None
+        self._lost_since = 0
+        self.stats.time_jumps += stamp.kind == JUMP
         self.stats.lines_ok += 1
-        return ImuSample.acquired(msg.get_seq(), t_acq, values, self.filter_delay)
+        return ImuSample.acquired(msg.get_seq(), stamp.t_acq, values, self.filter_delay)

@@ -22,7 +22,8 @@ class ImuSample:
     """One IMU sample as decoded from a device.
 
     seq : the device's packet counter, as sent (wrapping); None if the protocol has none
-    t_acq : acquisition time as the device stamped it, unwrapped to a monotonic clock [s]
+    t_acq : acquisition time as the device stamped it, on the station's time axis [s]: unwrapped,
+        increasing, continued after a jump of the device's clock (drivers.counters.DeviceClock)
     t : time at which the physical signal occurred, t_acq - filter_delay [s]
     values : (p, q, r [rad/s], ax, ay, az [m/s^2]) in F_M, order CHANNELS;
         NaN where the device did not send a channel
@@ -49,6 +50,10 @@ class DecoderStats:
     malformed : partial lines, over-long lines, garbage between lines, unparsable fields
     lost : samples the device sent that never arrived, from gaps in its sequence counter
     duplicates : samples received twice, dropped
+    out_of_order : samples dropped because their time does not follow the last one's: late (after
+        a later one), stamped within the jitter before it, or stamped 0 (MAVLink: no time)
+    time_jumps : discontinuities of the device's clock (stepped, reset): each starts a new segment
+        of the time axis (drivers.counters)
     bytes : bytes fed in
     """
 
@@ -57,4 +62,6 @@ class DecoderStats:
     malformed: int = 0
     lost: int = 0
     duplicates: int = 0
+    out_of_order: int = 0
+    time_jumps: int = 0
     bytes: int = 0

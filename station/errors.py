@@ -21,6 +21,13 @@ class RecordingError(StationError, OSError):
     """An MCAP recording cannot be written or read."""
 
 
+class StorageError(RecordingError):
+    """The recording's disk is full or its file-size limit is reached: no more samples can be stored."""
+
+    exit_code = 5
+    """The exit code of a command a storage fault stopped (station.cli.main)."""
+
+
 class FitError(StationError, RuntimeError):
     """The estimator failed: diverged, or the data hold no information on the parameters."""
 

@@ -24,7 +24,11 @@ Thresholds (defaults in `DetectorOptions`, all rates in rad/s):
     end threshold     max(end_fraction * peak, end_factor * A_0)      swing ended (decayed)
     re-arm            A < rearm_factor * A_0                          after an end, wait for quiet again
 
-A swing shorter than `min_swing_s` is discarded. Detection depends on sample times and values only,
+A swing never spans a gap in the samples longer than `max_gap_s` (or a step back in time): it ends
+at the last sample before the gap (reason TIME_GAP) and detection starts afresh after it, warming up
+again. A discontinuity of the device's clock (a reset, a clock stepped) is such a gap on the station's
+axis (drivers.counters: the new segment starts SEGMENT_GAP = 2 s later), and so is a stretch the
+device did not send. A swing shorter than `min_swing_s` is discarded. Detection depends on sample times and values only,
 never on the wall clock, so a replay of a recording finds the same swings; an Enter press is applied
 at the next sample fed, and a replay reproduces it from the sample time it took effect at (`marks`).
 """
@@ -43,6 +47,7 @@ from .series import ImuSeries
 DECAYED = "decayed"          # amplitude fell below the end threshold
 ENTER = "enter"              # the operator pressed Enter (mark_end)
 SWING_SECONDS = "swing_seconds"  # the swing reached swing_seconds
+TIME_GAP = "time gap"        # the samples stop for more than max_gap_s (or time steps back)
 STOPPED = "stopped"          # the stream ended (stop, Ctrl-C, --seconds, device gone, end of file)
 
 # detector states
@@ -70,6 +75,7 @@ class DetectorOptions:
     rearm_factor : after an end, a new push is looked for once A < rearm_factor * A_0 [-]
     min_swing_s : shorter swings are discarded [s]
     swing_seconds : a swing ends after this long [s]; None: no limit
+    max_gap_s : a longer step between samples ends the swing and restarts detection [s]
     """
 
     window_s: float = 2.0
@@ -85,10 +91,11 @@ class DetectorOptions:
     rearm_factor: float = 3.0
     min_swing_s: float = 10.0
     swing_seconds: float | None = None
+    max_gap_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("window_s", "noise_floor_min", "start_factor", "start_min", "settle_s",
-                     "push_timeout_s", "end_factor", "rearm_factor"):
+                     "push_timeout_s", "end_factor", "rearm_factor", "max_gap_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DetectorOptions: {name} must be > 0, found {getattr(self, name)}")
         if not 0 < self.end_fraction < 1:
@@ -162,6 +169,9 @@ class SwingDetector:
     def feed(self, t: float, rates: Sequence[float]) -> list[SwingEvent]:
         """Events caused by one sample: t [s], rates (p, q, r) [rad/s] in F_M (NaN: absent)."""
         t = float(t)
+        events: list[SwingEvent] = []
+        if self._t_last is not None and (t - self._t_last > self.options.max_gap_s or t < self._t_last):
+            events += self._restart()
         sq = 0.0
         for w in rates[:3]:
             w = float(w)
@@ -186,7 +196,6 @@ class SwingDetector:
             self._marks.popleft()
             mark = True
         self._mark = False
-        events: list[SwingEvent] = []
         if mark and self.state == SWINGING:
             self.applied_marks.append(t)
             events.append(self._end(t, ENTER))
@@ -244,6 +253,17 @@ class SwingDetector:
         """Start time of the swing running now [s]; None if none is."""
         return self._t_start if self.state == SWINGING else None
 
+    def _restart(self) -> list[SwingEvent]:
+        """A gap in time: a running swing ends at the last sample before it; detection starts over."""
+        events = [self._end(self._t_last, TIME_GAP)] if self.state == SWINGING else []
+        self._window.clear()
+        self._sumsq = 0.0
+        self._history.clear()
+        self._t_first = None
+        self._t_push = None
+        self.state = WARMING
+        return events
+
     def _begin(self, t: float, reason: str, events: list[SwingEvent]) -> None:
         self.state = SWINGING
         self._t_start = t
@@ -272,3 +292,11 @@ def detect_swings(series: ImuSeries, options: DetectorOptions | None = None,
         out += [e.swing for e in det.feed(t, w) if e.kind == "ended"]
     out += [e.swing for e in det.finish() if e.kind == "ended"]
     return out
+
+
+def time_breaks(t: np.ndarray, max_gap_s: float | None = None) -> np.ndarray:
+    """Indices i of the samples that follow a break: a step longer than max_gap_s (default
+    DetectorOptions.max_gap_s) [s], or back in time. No swing spans one (SwingDetector)."""
+    gap = DetectorOptions().max_gap_s if max_gap_s is None else max_gap_s
+    dt = np.diff(np.asarray(t, dtype=float))
+    return np.flatnonzero((dt > gap) | (dt < 0)) + 1

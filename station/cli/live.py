@@ -14,6 +14,7 @@ Errors are StationErrors, which the main group prints as one line.
 """
 from __future__ import annotations
 
+import os
 import queue
 import signal
 import sys
@@ -28,7 +29,7 @@ from ..errors import StationError
 from ..io.presets import load_preset
 from ..io.rigfile import load_rig
 from ..io.stamps import file_stamp
-from .main import cli
+from .main import RECORDINGS, cli
 
 RERUN_MODES = ("spawn", "connect", "save", "off")
 
@@ -49,7 +50,10 @@ def _safe(text: str) -> str:
 
 
 def default_out(load_condition: str | None, directory: Path = Path("recordings")) -> Path:
-    """recordings/<UTC timestamp>-<load condition>.mcap, with -1, -2 ... if that name is taken."""
+    """recordings/<UTC timestamp>-<load condition>.mcap, with -1, -2 ... if that name is taken.
+
+    Two recorders may pick the same name in the same second: the recording is created exclusively
+    (RecordingWriter unique=True), so the later one takes the next free -N then."""
     stem = file_stamp()
     if load_condition:
         stem += "-" + _safe(load_condition)
@@ -61,19 +65,42 @@ def default_out(load_condition: str | None, directory: Path = Path("recordings")
     return path
 
 
+def _drop_terminal_output() -> None:
+    """After a hang-up the terminal is gone: what went to it goes to /dev/null (writes would fail)."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        return
+    for fd in (1, 2):
+        try:
+            if os.isatty(fd):
+                os.dup2(null, fd)
+        except OSError:
+            pass
+    os.close(null)
+
+
 @contextmanager
 def _stop_on_signals(stop: threading.Event):
-    """SIGINT and SIGTERM set stop (the run then finishes its file) instead of killing the process."""
+    """SIGINT, SIGTERM and SIGHUP (terminal closed, ssh dropped) set stop (the run then finishes its
+    file, fits what it can and exits within seconds) instead of killing the process. SIGXFSZ is
+    ignored, so that a file-size limit reaches the recorder as an error (EFBIG) it handles."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {}
 
     def handler(signum, frame):
+        if signum == getattr(signal, "SIGHUP", None):
+            _drop_terminal_output()
         stop.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, handler)
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            sig = getattr(signal, name)
+            previous[sig] = signal.signal(sig, handler)
+    if hasattr(signal, "SIGXFSZ"):
+        previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         yield
     finally:
@@ -111,7 +138,8 @@ def _rerun_options(f):
 @click.option("--pitch-attitude", type=float, default=None, help="pitch attitude on the rig [deg]")
 @click.option("--yaw-attitude", type=float, default=None, help="yaw attitude on the rig [deg]")
 @click.option("--seconds", type=float, default=None, help="stop after this many seconds of samples [s]")
-@click.option("--swing-seconds", type=float, default=None, help="end each swing after this long [s]")
+@click.option("--swing-seconds", type=float, default=None,
+              help="end each swing after this long [s] (at most 120 s, the longest swing kept)")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="recording to create (default recordings/<UTC time>-<load condition>.mcap)")
 @click.option("--diagnose", is_flag=True, help="diagnose each swing after its fit (station diagnose)")
@@ -130,7 +158,7 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
     for name, value in (("--seconds", seconds), ("--swing-seconds", swing_seconds)):
         if value is not None and not value > 0:
             raise click.BadParameter(f"must be > 0 s, found {value}", param_hint=name)
-    out_path = Path(out) if out else default_out(load_condition)
+    out_path = Path(out) if out else default_out(load_condition, RECORDINGS)
     metadata = {"load_condition": load_condition, "pitch_attitude_deg": _float_text(pitch_attitude),
                 "yaw_attitude_deg": _float_text(yaw_attitude)}
     stop = threading.Event()
@@ -142,7 +170,8 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
         summary = run_live(port, rig, driver=driver, baud=baud, out_path=out_path, metadata=metadata,
                            seconds=seconds, swing_seconds=swing_seconds,
                            rerun_mode=_rerun_mode(rerun_mode), rerun_target=rerun_target,
-                           stop_event=stop, enter_events=enter, diagnose=diagnose)
+                           stop_event=stop, enter_events=enter, diagnose=diagnose,
+                           unique_name=out is None)
     _summary_lines(summary)
     if summary.exit_code:
         click.echo(f"error: {summary.error}", err=True)
@@ -172,6 +201,7 @@ def replay(file, speed, swing_seconds, fits_out, diagnose, rerun_mode, rerun_tar
 @click.argument("directory", type=click.Path(file_okay=False), default="recordings")
 def list_(directory):
     """Recordings in a directory, with their metadata and the swings fitted beside them."""
+    from ..io.listing import RecordingOverview, recording_overview
     from ..io.recording import read_recording
     from ..io.results import fits_path, read_fits
 
@@ -183,20 +213,20 @@ def list_(directory):
         click.echo(f"{directory}: no recordings (*.mcap)")
         return
     for p in files:
-        try:
-            rec = read_recording(p)
-        except StationError as e:
-            click.echo(f"{p.name}  unreadable: {e}")
-            continue
+        rec = recording_overview(p)   # a finished file's summary: no message decoded
+        if rec is None:
+            try:
+                rec = RecordingOverview.of(read_recording(p))
+            except StationError as e:
+                click.echo(f"{p.name}  unreadable: {e}")
+                continue
         info = rec.metadata.get("station.recording", {})
-        t = rec.series.t
-        duration = float(t[-1] - t[0]) if len(t) else 0.0
         counts = rec.counts
         state = "complete" if rec.complete else "UNFINISHED (station recover)"
         line = (f"{p.name}  load {info.get('load_condition') or '-'}  "
                 f"pitch {info.get('pitch_attitude_deg') or '-'} deg  "
                 f"yaw {info.get('yaw_attitude_deg') or '-'} deg  "
-                f"{len(t)} samples  {duration:.1f} s  {state}")
+                f"{rec.samples} samples  {rec.duration:.1f} s  {state}")
         if counts:
             line += f"  bad {counts.get('bad', 0)} lost {counts.get('lost', 0)}"
         click.echo(line)

@@ -1,7 +1,9 @@
 """The `station` command group and its entry point: every StationError becomes one line, never a traceback.
 
 Exit codes: 0 success; 1 a fit that ran but did not converge; 2 bad input or a failed fit (one line
-on stderr); 3 the device vanished or fell silent (record); 130 interrupted.
+on stderr); 3 the device vanished or fell silent (record); 4 the residuals contradict the fit (fit);
+5 a storage fault: the disk filled or the file-size limit was reached while writing a recording (the
+file keeps what could be written, and the line says what it holds); 130 interrupted.
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from pathlib import Path
 import click
 
 from .. import __version__
-from ..errors import StationError
+from ..errors import StationError, StorageError
 
 RECORDINGS = Path("recordings")
 """Where recordings go, relative to the working directory."""
@@ -37,6 +39,9 @@ def main(argv=None) -> int:
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         return 130
+    except StorageError as exc:
+        click.echo(f"error: {exc}", err=True)
+        return exc.exit_code
     except StationError as exc:
         click.echo(f"error: {exc}", err=True)
         return 2

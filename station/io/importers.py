@@ -119,14 +119,19 @@ def _summary_start(t: np.ndarray, separated: np.ndarray) -> int:
     return start
 
 
-def import_csv(path: str | Path, rig: Rig, maps: Mapping[str, tuple[str, str | None]] | None = None
-               ) -> ImuSeries:
+def import_csv(path: str | Path, rig: Rig, maps: Mapping[str, tuple[str, str | None]] | None = None,
+               partial: bool = False) -> ImuSeries:
     """An ImuSeries from a CSV log, with the rig's filter delay removed.
 
     path : the CSV file (header line, then samples)
     rig : the rig; its filter_delay [s] is subtracted from the logged times
     maps : channel -> (column, unit or None), from parse_map; unmapped channels use their own names
+    partial : drop the lines with a stray quote (listed in meta["dropped_bad_lines"]) instead of
+        refusing the file
     Raises DataError (one line: file, line, column, what was expected and found) if the data are unusable.
+
+    A log holds one sample per line: a quote that a line does not close would, read as CSV, run
+    its field over the line ends and swallow every later row; such a line is refused by number.
     """
     where = str(path)
     maps = dict(maps or {})
@@ -150,17 +155,58 @@ def import_csv(path: str | Path, rig: Rig, maps: Mapping[str, tuple[str, str | N
             pad = [""] * width
             rows: list[tuple[str, ...]] = []
             lines: list[int] = []
+            first = prev = reader.line_num
+            spanned = False
             for row in reader:
+                if reader.line_num > prev + 1:
+                    spanned = True     # a quoted field ran over a line end
+                    break
+                prev = reader.line_num
                 if len(row) < width:
                     row = row + pad[len(row):]
                 rows.append(get(row))
                 lines.append(reader.line_num)
         except csv.Error as e:
             raise DataError(f"{where}: line {reader.line_num}: not valid CSV: {e}") from None
+        dropped: list[int] = []
+        if spanned:
+            f.seek(0)
+            rows, lines, dropped = _rows_by_line(f, first, width, get, where, partial)
     if not rows:
         raise DataError(f"{where}: header only, no data rows")
     labels = {c: names[i] for c, i in columns.items()}
-    return _series(list(zip(*rows)), np.array(lines), labels, units, rig, where)
+    series = _series(list(zip(*rows)), np.array(lines), labels, units, rig, where)
+    series.meta["dropped_bad_lines"] = dropped
+    return series
+
+
+def _rows_by_line(f, header_lines: int, width: int, get, where: str, partial: bool
+                  ) -> tuple[list[tuple[str, ...]], list[int], list[int]]:
+    """The mapped fields of each line after the header, each line read as CSV on its own; the
+    numbers of the lines dropped for a stray quote (an odd number of '"'), or DataError unless partial."""
+    rows: list[tuple[str, ...]] = []
+    lines: list[int] = []
+    dropped: list[int] = []
+    pad = [""] * width
+    for number, line in enumerate(f, start=1):
+        if number <= header_lines:
+            continue
+        if line.count('"') % 2:
+            if not partial:
+                raise DataError(f'{where}: line {number}: a stray quote (") that the line does not close; '
+                                "read as CSV it swallows every line after it: remove it, or --partial "
+                                "drops the line")
+            dropped.append(number)
+            continue
+        try:
+            row = next(csv.reader([line]), [])
+        except csv.Error as e:
+            raise DataError(f"{where}: line {number}: not valid CSV: {e}") from None
+        if len(row) < width:
+            row = row + pad[len(row):]
+        rows.append(get(row))
+        lines.append(number)
+    return rows, lines, dropped
 
 
 def _resolve_columns(names: list[str], maps: ColumnMap, where: str

@@ -1,6 +1,6 @@
 """The live pipeline: every sample to the recording, the swing detector and Rerun; a fit per swing.
 
-    Reader thread (drivers)            main thread (Pipeline.process, .tick)        fit worker (1 thread)
+    Reader thread (drivers)            main thread (Pipeline.process, .tick)        fit process (live.fitter)
     read() -> decoder.feed -> queue -> RecordingWriter.write  (every sample)
                                        SwingDetector.feed      -> swing ended -> fit(series, rig)
                                        Viz.log_samples (batches)                  |
@@ -10,14 +10,30 @@
 Every sample the decoder yields is written to the recording first, then fed to the detector, in
 arrival order, in one thread; a swing's fit is given exactly those samples' floats (the recording
 stores them as JSON, which reads back to the same floats), so a replay gives the same fits, bit for bit.
+
+Bounds (the pipeline's memory does not grow with the session):
+    a swing is at most MAX_SWING_S long and holds at most MAX_SWING_SAMPLES samples: there it is
+        closed (reason "max_length") and fitted, and detection starts afresh at the next sample (a
+        swing still going is then "already swinging": the next part starts at once);
+    the samples of a swing are kept as float64 columns (64 bytes a sample), the last RECENT_S s as rows;
+    `max_waiting` fits at most wait for the fit process (live: MAX_WAITING_FITS); a swing ending
+        when that many wait is listed "failed" (not fitted: the fitter was behind) with the
+        `station fit` command that fits it later.
+Stopping: `finish` waits for the fits; once `stop_event` is set, while they use STOP_GRACE more of
+CPU time at most (STOP_WALL_LIMIT of wall time on a busy machine), then it abandons what is still
+running (the fit process is killed) and lists those swings "failed" ("abandoned ..."), so a signal
+ends a session in about STOP_GRACE whatever runs.
 """
 from __future__ import annotations
 
 import math
+import threading
 import time
+from array import array
 from collections import deque
 from collections.abc import Iterable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 from typing import IO, Any
 
@@ -25,18 +41,58 @@ import numpy as np
 
 from drivers.sample import ImuSample
 
-from ..errors import StationError
+from ..errors import RecordingError, StationError, StorageError
 from ..io.recording import RecordingWriter
 from ..io.results import fit_to_json, swing_entry, write_fits
 from ..rig import Rig
 from ..series import ImuSeries
 from ..swings import Swing, SwingDetector, SwingEvent
-from .status import StatusLine, result_line
+from .fitter import FitAbandoned
+from .status import StatusLine, counts_text, result_line, time_counts
 
 VIZ_INTERVAL = 0.01
 """[s] samples go to Rerun at most this often, as soon as they come when the last batch is older
 (10 ms: a frame of the viewer; the latency stays under it plus the processing time)."""
 RECENT_S = 10.0  # [s] of samples kept before a swing start (an "already swinging" start is in the past)
+MAX_SWING_S = 120.0
+"""[s] the longest swing: a swing still running this long after its start is closed and fitted."""
+MAX_SWING_SAMPLES = 30_000
+"""the most samples in a swing (30 s at 1 kHz; a fit needs ~17 kB a sample, ~0.5 GB at this size)."""
+MAX_LENGTH = "max_length"   # the end reason of a swing closed at MAX_SWING_S or MAX_SWING_SAMPLES
+MAX_WAITING_FITS = 4
+"""live: swings at most that wait for the fit process (each up to MAX_SWING_SAMPLES samples)."""
+STOP_GRACE = 1.2
+"""[s] of the fit process's CPU time that fits may still use once a stop is requested (Ctrl-C,
+SIGTERM, SIGHUP): on an idle machine that is the wall time, and which fits finish does not depend on
+how busy the machine is ..."""
+STOP_WALL_LIMIT = 4.0
+"""[s] ... but a busy machine does not hold the stop up longer than this."""
+WAIT_POLL = 0.05  # [s] how often a wait for fits checks for a stop request
+
+
+class _SwingSamples:
+    """The samples of the running swing as float64 columns (t, t_acq, six values): 64 bytes each."""
+
+    def __init__(self) -> None:
+        self.t = array("d")
+        self.t_acq = array("d")
+        self.y = array("d")
+
+    def append(self, row: tuple[float, float, tuple]) -> None:
+        self.t.append(row[0])
+        self.t_acq.append(row[1])
+        self.y.extend(row[2])
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def series(self, t_start: float, t_end: float, meta: dict) -> ImuSeries:
+        """The samples with t_start <= t <= t_end [s] as an ImuSeries (copies: the buffer may go)."""
+        t = np.frombuffer(self.t, dtype=float)
+        keep = (t >= t_start) & (t <= t_end)
+        return ImuSeries(t[keep].copy(), np.frombuffer(self.y, dtype=float).reshape(t.size, 6)[keep].copy(),
+                         np.frombuffer(self.t_acq, dtype=float)[keep].copy(), meta)
+
 
 class Pipeline:
     """Recording, swing detection, fitting and display of a stream of samples (one thread drives it).
@@ -47,12 +103,20 @@ class Pipeline:
     viz : a station.viz.Viz (mode "off" for none)
     fits_out : where to write the .fits.json; None: nowhere
     model : estimator model variant (default: station.estimation.default_model of the rig)
+    fitter : what runs the fits (submit(series, rig, model, diagnose) -> Future, prestart(),
+        abandon()); default the process's station.live.fitter.FitWorker
+    max_waiting : most fits waiting for the fitter (None: no limit; a replay waits for every fit)
+    stop_event : once set, `finish` gives running fits STOP_GRACE [s] of CPU time more, then abandons them
+    marks : sample times [s] of Enter presses the detector was given (kept for a fresh detector)
+    source : the recording, for the `station fit` command a skipped or abandoned swing's entry names
     """
 
     def __init__(self, rig: Rig, writer: RecordingWriter | None, detector: SwingDetector, viz,
                  fits_out: Path | None, status: StatusLine, results: IO[str] | None,
                  model: str | None = None, latency_log: list[float] | None = None,
-                 diagnose: bool = False) -> None:
+                 diagnose: bool = False, *, fitter=None, max_waiting: int | None = None,
+                 stop_event: threading.Event | None = None, marks: Iterable[float] = (),
+                 source: str | Path | None = None) -> None:
         self.rig = rig
         self.writer = writer
         self.detector = detector
@@ -69,9 +133,19 @@ class Pipeline:
         self.t_first: float | None = None
         self.entries: list[dict[str, Any]] = []
         self._recent: deque[tuple[float, float, tuple]] = deque()
-        self._swing: list[tuple[float, float, tuple]] | None = None
+        self._swing: _SwingSamples | None = None
+        self._swing_start: float | None = None
         self._swing_index = 0
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fit")
+        if fitter is None:
+            from .fitter import shared_worker
+            fitter = shared_worker()
+        self.fitter = fitter
+        self.max_waiting = max_waiting
+        self.stop_event = stop_event
+        self._marks = sorted(float(m) for m in marks)
+        self.source = str(source if source is not None else (writer.path if writer is not None else "REC"))
+        self.storage_error: StorageError | None = None
+        self._fits_write_failed = False
         self._fits: list[tuple[int, Swing, int, Future]] = []   # index, swing, samples, fit
         self._viz_t: list[float] = []
         self._viz_y: list[tuple] = []
@@ -103,7 +177,13 @@ class Pipeline:
                 ok = False
                 break
             if self.writer is not None:
-                self.writer.write(s.t, s.t_acq, values, s.seq)
+                if self.storage_error is None:
+                    try:
+                        self.writer.write(s.t, s.t_acq, values, s.seq)
+                    except StorageError as e:
+                        self.storage_error = e   # this sample and later ones are taken, not stored
+                else:
+                    self.writer.count_unwritten()
             self.samples += 1
             row = (s.t, s.t_acq, values)
             self._recent.append(row)
@@ -115,6 +195,9 @@ class Pipeline:
             self._viz_y.append(values)
             for event in self.detector.feed(s.t, values):
                 self._on_event(event)
+            if self._swing is not None and self._swing_start is not None and (
+                    s.t - self._swing_start >= MAX_SWING_S - 1e-9 or len(self._swing) >= MAX_SWING_SAMPLES):
+                self._cut(s.t)
         if self.samples > n0:
             if arrived is not None:
                 self._viz_arrivals.append((arrived, self.samples - n0))
@@ -124,39 +207,56 @@ class Pipeline:
         self.viz.log_swing_state(event.t, f"{event.kind} ({event.reason})", event.amplitude)
         if event.kind == "started":
             t0 = event.t
-            self._swing = [r for r in self._recent if r[0] >= t0]
+            self._swing = _SwingSamples()
+            self._swing_start = t0
+            for r in self._recent:
+                if r[0] >= t0:
+                    self._swing.append(r)
             return
         if event.kind not in ("ended", "discarded") or event.swing is None:
             return
-        swing = event.swing
-        rows = [r for r in (self._swing or []) if swing.t_start <= r[0] <= swing.t_end]
-        self._swing = None
+        self._end_swing(event.swing, event.kind == "discarded")
+
+    def _cut(self, t: float) -> None:
+        """Close the running swing at sample time t [s] (MAX_LENGTH) and detect afresh from the next
+        sample on: a swing still going then restarts at once ("already swinging")."""
+        self._end_swing(Swing(self._swing_start, t, MAX_LENGTH), False)
+        self.viz.log_swing_state(t, f"ended ({MAX_LENGTH})", self.detector.amplitude)
+        self.detector = SwingDetector(self.detector.options, [m for m in self._marks if m > t])
+
+    def _end_swing(self, swing: Swing, discarded: bool) -> None:
+        buf = self._swing if self._swing is not None else _SwingSamples()
+        self._swing = self._swing_start = None
         k = self._swing_index
         self._swing_index += 1
-        if event.kind == "discarded":
-            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, len(rows),
-                                        status="discarded"))
+        series = buf.series(swing.t_start, swing.t_end, {"swing": k})
+        n = len(series)
+        del buf
+        if discarded:
+            self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n, status="discarded"))
             return
-        series = ImuSeries(np.array([r[0] for r in rows], dtype=float),
-                           np.array([r[2] for r in rows], dtype=float).reshape(len(rows), 6),
-                           np.array([r[1] for r in rows], dtype=float), {"swing": k})
+        waiting = sum(1 for *_, f in self._fits if not f.running() and not f.done())
+        if self.max_waiting is not None and waiting >= self.max_waiting:
+            self._add_entry(swing_entry(
+                k, swing.t_start, swing.t_end, swing.reason, n, status="failed",
+                error=f"not fitted: {waiting} swings were waiting for the fitter; {self._later(swing)}"))
+            return
         self.viz.log_swing_state(swing.t_end, f"fitting swing {k}")
-        self._fits.append((k, swing, len(rows), self._pool.submit(self._fit, series)))
+        self._fits.append((k, swing, n, self.fitter.submit(series, self.rig, self.model, self.diagnose)))
 
-    def _fit(self, series: ImuSeries):
-        """The swing's fit; with `diagnose`, the diagnosis's final fit and the diagnosis."""
-        if self.diagnose:
-            from ..diagnosis.engine import diagnose
-            d = diagnose(series, self.rig, self.model)
-            return d.fit, d
-        from ..estimation import fit
-        return fit(series, self.rig, model=self.model), None
+    def _later(self, swing: Swing) -> str:
+        return f"fit it with `station fit {self.source} --from {swing.t_start:.3f} --to {swing.t_end:.3f}`"
 
     def _add_entry(self, entry: dict[str, Any]) -> None:
         self.entries.append(entry)
         self.entries.sort(key=lambda e: e["swing"])
         if self.fits_out is not None:
-            write_fits(self.fits_out, self.entries)
+            try:
+                write_fits(self.fits_out, self.entries)
+            except RecordingError as e:   # a full disk: the results are still printed
+                if not self._fits_write_failed:
+                    self._fits_write_failed = True
+                    self.status.message(f"warning: {e}; the results are printed only")
         if self.results is not None:
             self.status.clear()
             self.results.write(result_line(entry) + "\n")
@@ -170,8 +270,11 @@ class Pipeline:
         if self._viz_t and (force_viz or now >= self._viz_last + VIZ_INTERVAL):
             self.flush_viz(now)
         self.collect_fits()
-        if self.writer is not None:
-            self.writer.flush_if_due()
+        if self.writer is not None and self.storage_error is None:
+            try:
+                self.writer.flush_if_due()
+            except StorageError as e:
+                self.storage_error = e
 
     def viz_wait(self, now: float) -> float:
         """How long the driver may sleep before samples are due in Rerun [s] (inf: none waiting)."""
@@ -193,7 +296,9 @@ class Pipeline:
         self._viz_arrivals = []
 
     def collect_fits(self, wait: bool = False) -> None:
-        """Handle the fits that are done (all of them, in swing order, if wait)."""
+        """Handle the fits that are done (all of them, in swing order, if wait; see `finish` for a
+        stop requested meanwhile)."""
+        stop_began: tuple[float, float | None] | None = None   # (wall time, fit process CPU time) [s]
         while self._fits:
             k, swing, n, future = self._fits[0]
             if not future.done():
@@ -201,9 +306,25 @@ class Pipeline:
                     return
                 self.status.message(f"waiting for the fit of swing {k} "
                                     f"({swing.t_start:.1f} - {swing.t_end:.1f} s) ...")
+                while not future.done():
+                    if self.stop_event is not None and self.stop_event.is_set():
+                        stop_began = stop_began or (time.monotonic(), self._fit_cpu())
+                        if self._grace_over(stop_began):
+                            self._abandon()
+                            break
+                    try:
+                        future.result(timeout=WAIT_POLL)
+                    except FutureTimeout:
+                        continue
+                    except BaseException:  # noqa: BLE001 - handled below
+                        break
             self._fits.pop(0)
             try:
                 result, diagnosis = future.result()
+            except FitAbandoned as e:
+                self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
+                                            status="failed", error=f"{e}; {self._later(swing)}"))
+                continue
             except StationError as e:
                 self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
                                             status="failed", error=str(e)))
@@ -239,16 +360,38 @@ class Pipeline:
             state += f", amplitude {det.amplitude:.4f} rad/s"
         if self._fits:
             state += f", fitting swing {self._fits[0][0]}"
-        return (f"samples {self.samples}  rate {rate:.1f}/s  bad {counts.get('bad', 0)} "
-                f"lost {counts.get('lost', 0)}  elapsed {now - self._wall_start:.1f} s  swing: {state}")
+        return (f"samples {self.samples}  rate {rate:.1f}/s  {counts_text(counts)}  "
+                f"elapsed {now - self._wall_start:.1f} s  swing: {state}")
+
+    def _fit_cpu(self) -> float | None:
+        cpu = getattr(self.fitter, "cpu_seconds", None)
+        return cpu() if cpu is not None else None
+
+    def _grace_over(self, began: tuple[float, float | None]) -> bool:
+        """STOP_GRACE of fit CPU time (of wall time when that is unknown) or STOP_WALL_LIMIT of wall
+        time since the stop began."""
+        wall = time.monotonic() - began[0]
+        cpu = self._fit_cpu()
+        used = cpu - began[1] if cpu is not None and began[1] is not None else wall
+        return used >= STOP_GRACE or wall >= STOP_WALL_LIMIT
+
+    def _abandon(self) -> None:
+        """Stop the fits still running or waiting (the stop's grace is over), and say so."""
+        running = [(k, s) for k, s, _, f in self._fits if not f.done()]
+        if running:
+            which = ", ".join(f"swing {k} ({s.t_start:.1f} - {s.t_end:.1f} s)" for k, s in running)
+            self.status.message(f"stopping: the fit of {which} is abandoned (stop requested); "
+                                f"`station fit {self.source} --from T0 --to T1` fits it later")
+        self.fitter.abandon()
 
     def finish(self) -> None:
-        """End a running swing (STOPPED), then wait for every fit and handle it."""
+        """End a running swing (STOPPED), then wait for every fit and handle it (once stop_event is
+        set, STOP_GRACE [s] at most: then the fits still running are abandoned)."""
         for event in self.detector.finish():
             self._on_event(event)
+        self._swing = self._swing_start = None
         self.flush_viz()
         self.collect_fits(wait=True)
-        self._pool.shutdown(wait=True)
 
 
 def samples_to_series(samples: Iterable[ImuSample], meta: dict | None = None) -> ImuSeries:
@@ -262,4 +405,4 @@ def samples_to_series(samples: Iterable[ImuSample], meta: dict | None = None) ->
 
 def _counts(stats, rejected: int) -> dict[str, int]:
     return {"bad": stats.bad_checksum + stats.malformed + rejected, "lost": stats.lost,
-            "duplicates": stats.duplicates}
+            "duplicates": stats.duplicates, **time_counts(stats)}

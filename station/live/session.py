@@ -1,10 +1,12 @@
 """Live sessions: `run_live` (port -> reader thread -> the pipeline of station.live.pipeline) and
 `run_replay` (a recording through the same pipeline: the same swings and fits, bit for bit).
 
-Stopping: `stop_event` (the CLI sets it on Ctrl-C and SIGTERM), `seconds` of samples, or the port
-vanishing (summary.exit_code 3). In every case the samples received are written, the recording is
-closed (counts of bad, lost and duplicate samples in its metadata), a swing still running is ended
-("stopped") and fitted, and running fits are waited for.
+Stopping: `stop_event` (the CLI sets it on Ctrl-C, SIGTERM and SIGHUP), `seconds` of samples, the
+port vanishing (summary.exit_code 3), or a storage fault (disk full, file-size limit: exit code 5).
+In every case the samples received are written (or, after a storage fault, counted as not
+written), the recording is closed (counts of bad, lost and duplicate samples in its metadata), a
+swing still running is ended ("stopped") and fitted, and running fits are waited for; once a stop
+is requested, for STOP_GRACE seconds at most (then they are abandoned, and the entries say so).
 """
 from __future__ import annotations
 
@@ -21,12 +23,12 @@ import numpy as np
 
 from drivers.sample import ImuSample
 
-from ..errors import DeviceError, RecordingError, StationError
-from ..io.recording import RecordingWriter, read_recording
+from ..errors import DeviceError, RecordingError, StationError, StorageError
+from ..io.recording import RecordingWriter, read_recording, refuse_recording
 from ..io.results import enter_marks, fits_path, read_fits
 from ..rig import Rig
 from ..swings import DetectorOptions, SwingDetector
-from .pipeline import Pipeline, _counts
+from .pipeline import MAX_SWING_S, MAX_WAITING_FITS, Pipeline, _counts
 from .status import StatusLine
 
 WALL_GRACE = 5.0       # [s] `seconds` also ends a run this long past it on the wall clock
@@ -34,6 +36,7 @@ SILENCE_TIMEOUT = 5.0  # [s] of wall time without a sample, once samples came: t
 FIRST_TIMEOUT = 10.0   # [s] of wall time without any sample after opening: wrong port, baud or driver
 QUEUE_WAIT = 0.05      # [s] longest the main loop sleeps on an empty queue
 EXIT_DEVICE_GONE = 3   # exit code when the device vanished
+EXIT_STORAGE = StorageError.exit_code   # exit code when the disk filled or the file-size limit was reached
 
 # why a run ended
 STOP_REQUESTED = "stopped"       # stop_event (Ctrl-C, SIGTERM)
@@ -41,6 +44,7 @@ STOP_SECONDS = "seconds"         # `seconds` of samples recorded
 STOP_DEVICE = "device gone"      # the port vanished
 STOP_SILENT = "device silent"    # the port stayed open but no sample came for a while
 STOP_END = "end of recording"    # replay reached the last sample
+STOP_STORAGE = "storage full"    # the disk is full or the file-size limit reached
 
 
 @dataclass
@@ -52,8 +56,9 @@ class LiveSummary:
     samples : samples written (live) or replayed
     counts : bad, lost, duplicates (decoder counts; replay: from the recording)
     swings : the .fits.json entries, one per swing detected
-    stop_reason : STOP_REQUESTED, STOP_SECONDS, STOP_DEVICE or STOP_END
-    error : one-line message when the device vanished, else None
+    stop_reason : STOP_REQUESTED, STOP_SECONDS, STOP_DEVICE, STOP_SILENT, STOP_STORAGE or STOP_END
+    error : one-line message when the device vanished or a storage fault ended the recording, else None
+    storage_fault : the recording could not store every sample (disk full, file-size limit)
     viz_note : where the Rerun data went
     """
 
@@ -65,21 +70,75 @@ class LiveSummary:
     stop_reason: str = ""
     error: str | None = None
     viz_note: str = ""
+    storage_fault: bool = False
 
     @property
     def exit_code(self) -> int:
-        """0, or EXIT_DEVICE_GONE (3) if the device vanished."""
+        """0; EXIT_STORAGE (5) after a storage fault; EXIT_DEVICE_GONE (3) if the device vanished."""
+        if self.storage_fault:
+            return EXIT_STORAGE
         return EXIT_DEVICE_GONE if self.stop_reason in (STOP_DEVICE, STOP_SILENT) else 0
 
 
 def _detector_options(options: DetectorOptions | None, swing_seconds: float | None) -> DetectorOptions:
     opts = options or DetectorOptions()
+    if swing_seconds is not None and not float(swing_seconds) <= MAX_SWING_S:
+        raise StationError(f"swing_seconds must be <= {MAX_SWING_S:g} s (the longest swing kept), "
+                           f"found {swing_seconds}")
     return opts if swing_seconds is None else replace(opts, swing_seconds=float(swing_seconds))
+
+
+class _Tolerant:
+    """A text stream whose write failures (EIO once the terminal hung up, EPIPE) end its output
+    instead of the session: what the session does matters more than what it prints."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self._stream = stream
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._stream.write(text)
+            except (OSError, ValueError):
+                self.broken = True
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except (OSError, ValueError):
+                self.broken = True
+
+    def isatty(self) -> bool:
+        try:
+            return bool(self._stream.isatty())
+        except (OSError, ValueError, AttributeError):
+            return False
 
 
 def _streams(status, results):
     """The streams asked for; "stderr"/"stdout" (the defaults) are looked up now, not at import."""
-    return (sys.stderr if status == "stderr" else status, sys.stdout if results == "stdout" else results)
+    status, results = (sys.stderr if status == "stderr" else status, sys.stdout if results == "stdout" else results)
+    return (None if status is None else _Tolerant(status), None if results is None else _Tolerant(results))
+
+
+def _make_parent(path: Path) -> None:
+    """Create the directory the recording goes in, or say in one line why it cannot be."""
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocker = next((p for p in (parent, *parent.parents) if p.exists() and not p.is_dir()), parent)
+        raise RecordingError(f"{blocker}: is not a directory, so {path} cannot be created in it") from None
+    except OSError as e:
+        raise RecordingError(f"{parent}: cannot create the directory for the recording: {e.strerror}") from None
+
+
+def _refuse_rerun_target(rerun_mode: str, rerun_target: str | None, recording: Path) -> None:
+    if rerun_mode == "save" and rerun_target:
+        refuse_recording(rerun_target, "--rerun save", [recording])
 
 
 def _open_viz(rerun_mode: str, rerun_target: str | None, fallback: Path):
@@ -99,7 +158,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
              detector_options: DetectorOptions | None = None, model: str | None = None,
              latency_log: list[float] | None = None,
              on_ready: Callable[[], None] | None = None,
-             silence_timeout: float = SILENCE_TIMEOUT, diagnose: bool = False) -> LiveSummary:
+             silence_timeout: float = SILENCE_TIMEOUT, diagnose: bool = False,
+             unique_name: bool = False) -> LiveSummary:
     """Record from a device, find swings, fit each as it ends; returns what happened.
 
     A device that sends nothing for silence_timeout [s] of wall time once samples came (or for
@@ -109,6 +169,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     driver : "line" (station line protocol) or "mavlink" (asks for HIGHRES_IMU at 20 Hz on open)
     baud : line speed [bit/s]
     out_path : the .mcap to create (never overwritten); fits go to <out_path>.fits.json
+    unique_name : if out_path exists (another recorder took the name), record to <stem>-1.mcap,
+        <stem>-2.mcap, ... instead (summary.recording says which); else that is an error
     metadata : station.recording values (load_condition, pitch_attitude_deg, ...), strings
     seconds : stop after this many seconds of samples [s] (or that plus WALL_GRACE of wall time)
     swing_seconds : a swing ends after this long [s]
@@ -119,6 +181,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     latency_log : if a list, gets the delay [s] from each sample's read to its Rerun log call
     on_ready : called once the port is open and the recording created (a device may start then)
     Raises DeviceError if the port cannot be opened, RecordingError if the file cannot be created.
+    A storage fault while recording ends the run (STOP_STORAGE): summary.error says what the file
+    holds, summary.exit_code is EXIT_STORAGE.
     """
     from drivers.serial_port import PortError, Reader, make_decoder, open_port
 
@@ -131,9 +195,10 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     if driver == "mavlink":
         from drivers.mavlink import request_interval_message
         send_first = request_interval_message(20.0)
-    if out_path.exists():
+    if out_path.exists() and not unique_name:
         raise RecordingError(f"{out_path}: already exists; recordings are never overwritten")
-    out_path.parent.mkdir(parents=True, exist_ok=True)
+    _refuse_rerun_target(rerun_mode, rerun_target, out_path)
+    _make_parent(out_path)
     try:
         port = open_port(port_or_url, baud)
     except PortError as e:
@@ -141,11 +206,13 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     status_stream, result_stream = _streams(status_stream, result_stream)
     status = StatusLine(status_stream)
     try:
-        viz = _open_viz(rerun_mode, rerun_target, out_path.with_suffix(".rrd"))
+        writer = RecordingWriter(out_path, rig, meta, unique=unique_name)
+        out_path = writer.path
         try:
-            writer = RecordingWriter(out_path, rig, meta)
+            viz = _open_viz(rerun_mode, rerun_target, out_path.with_suffix(".rrd"))
         except BaseException:
-            viz.close()
+            writer.close()
+            out_path.unlink()   # it holds no sample yet
             raise
     except BaseException:
         port.close()
@@ -154,8 +221,11 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     status.message(f"recording {out_path} from {port_or_url} ({driver}); Rerun: {viz.note}")
     if enter_events is not None:
         status.message("press Enter to end a swing, Ctrl-C to stop")
+    _warn_low_space(writer, status)
     pipe = Pipeline(rig, writer, SwingDetector(opts), viz, fits_out, status, result_stream,
-                    model, latency_log, diagnose=diagnose)
+                    model, latency_log, diagnose=diagnose, max_waiting=MAX_WAITING_FITS,
+                    stop_event=stop_event, source=out_path)
+    pipe.fitter.prestart()
     q: queue.Queue = queue.Queue()
     reader = Reader(port, decoder, on_batch=lambda arrived, samples: q.put((arrived, samples)),
                     send_first=send_first)
@@ -187,6 +257,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
                 if not pipe.process(samples, arrived, seconds):
                     reason = STOP_SECONDS
                     break
+            if pipe.storage_error is not None:
+                reason = STOP_STORAGE   # the rest of what came is taken, counted as not written
             now = time.monotonic()
             if not reason and seconds is not None and now - wall0 > seconds + WALL_GRACE:
                 reason = STOP_SECONDS
@@ -197,6 +269,9 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
             elif not reason and now - last_data > (silence_timeout if last_count else max(FIRST_TIMEOUT, silence_timeout)):
                 reason = STOP_SILENT
             pipe.tick(now)
+            if pipe.storage_error is not None:
+                reason = STOP_STORAGE
+            _warn_low_space(writer, status)
             status.update(pipe.status_text(_counts(decoder.stats, pipe.rejected), now), now)
         reader.stop()
         if reason != STOP_SECONDS:
@@ -226,11 +301,18 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
             pass
         counts = _counts(decoder.stats, pipe.rejected)
         writer.set_counts(**counts)
-        writer.close()
+        try:
+            writer.close()
+        except StorageError:
+            pass    # told below, from writer.error
         status.clear()
     if summary.error:
         status.message(f"station record: {summary.error}; the recording {out_path} holds the "
                        f"{pipe.samples} samples received")
+    if writer.error is not None:
+        summary.storage_fault = True
+        summary.stop_reason = summary.stop_reason or STOP_STORAGE
+        summary.error = str(writer.error)
     pipe.finish()
     viz.close()
     status.update(pipe.status_text(counts, time.monotonic()), time.monotonic(), force=True)
@@ -241,6 +323,12 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     summary.fits_path = fits_out if fits_out.exists() else None
     summary.viz_note = viz.note
     return summary
+
+
+def _warn_low_space(writer: RecordingWriter, status: StatusLine) -> None:
+    warning = writer.take_warning()
+    if warning is not None:
+        status.message(f"station record: warning: {warning}")
 
 
 # --------------------------------------------------------------------------- replay
@@ -255,11 +343,15 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
     """Run a recording's samples through the live pipeline; the same swings and fits as live.
 
     speed : times real time (2.0: twice as fast); None: as fast as possible
-    fits_out : where to write the replay's .fits.json; None: nowhere (the live one is never touched)
+    fits_out : where to write the replay's .fits.json; None: nowhere (neither the live one nor a
+        recording is ever replaced: RecordingError)
     marks : sample times [s] of Enter presses; None: those of the live run's .fits.json, if any
     swing_seconds : as given to the live run [s]
     """
     path = Path(recording_path)
+    if fits_out is not None:
+        refuse_recording(fits_out, "--fits-out", [path])
+    _refuse_rerun_target(rerun_mode, rerun_target, path)
     rec = read_recording(path)
     if marks is None:
         live_fits = fits_path(path)
@@ -274,8 +366,10 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
     status.message(f"replaying {path} ({len(rec.series)} samples"
                    f"{'' if rec.complete else ', unfinished file'}); Rerun: {viz.note}")
     out = Path(fits_out) if fits_out is not None else None
+    marks = list(marks)
     pipe = Pipeline(rec.rig, None, SwingDetector(opts, marks), viz, out, status, result_stream, model,
-                    diagnose=diagnose)
+                    diagnose=diagnose, stop_event=stop_event, marks=marks, source=path)
+    pipe.fitter.prestart()
     s = rec.series
     order = np.argsort(s.t, kind="stable")
     t_all, t_acq_all, y_all = s.t[order].tolist(), s.t_acq[order].tolist(), s.y[order].tolist()

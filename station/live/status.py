@@ -47,6 +47,23 @@ class StatusLine:
             self._shown = False
 
 
+TIME_COUNTS: tuple[tuple[str, str], ...] = (("out_of_order", "out of order"), ("time_jumps", "time jumps"))
+"""The time-axis counts (drivers.counters), as the status line names them; shown once non-zero."""
+
+
+def counts_text(counts: Mapping[str, int]) -> str:
+    """The decoder's counts for the status line: "bad 0 lost 2", then the time-axis counts that
+    are not zero ("out of order 1 time jumps 1")."""
+    text = f"bad {counts.get('bad', 0)} lost {counts.get('lost', 0)}"
+    return text + "".join(f" {label} {counts[key]}" for key, label in TIME_COUNTS if counts.get(key))
+
+
+def time_counts(stats) -> dict[str, int]:
+    """The time-axis counts of a decoder's stats that are not zero (absent from a recording's
+    station.counts means none)."""
+    return {key: n for key, _ in TIME_COUNTS if (n := getattr(stats, key, 0))}
+
+
 RESULT_PARAMS: tuple[tuple[str, str, str], ...] = (
     ("r", "m", "{:.4f}"), ("e", "m", "{:.4f}"),
     ("Iy_B", "kg m^2", "{:.1f}"), ("Iz_B", "kg m^2", "{:.1f}"), ("Iyz_B", "kg m^2", "{:.1f}"))
