@@ -10,7 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .constants import INERTIA
 from .estimation import FitResult
+from .estimation.budget import Budget
 from .estimation.derived import derived_angles
 from .params import FREE
 from .rig import Rig
@@ -54,9 +56,59 @@ def status_line(result: FitResult) -> str:
     return f"{status} after {result.iterations} iterations ({result.reason}); model {result.model}"
 
 
+SHORT = {"pendulum_length": "R_o", "half_separation": "d", "mass": "m", "imu.position.x": "x_M",
+         "imu.position.y": "y_M", "imu.position.z": "z_M", "arm_mass": "arm_m", "arm_cg": "arm_cg",
+         "arm_inertia": "arm_I", "filter_delay": "delay"}
+"""Column heads of the error-budget table."""
+
+
+def budget_lines(result: FitResult, budget: Budget | None, hint: Budget | None = None,
+                 everything: bool = False) -> list[str]:
+    """The error budget of the c.g. and inertia estimates (every free parameter if `everything`):
+    noise (Cramer-Rao), each stated input's share and the total, in the parameter's unit; or, when
+    the rig file states no uncertainty, one line saying so (with what `hint`, a budget for 1 mm of
+    pendulum length, would do to the estimate it moves most, in its sigmas)."""
+    if budget is None:
+        return []
+    if not budget.sources:
+        line = ("note: the rig file states no [uncertainty] for its measured values: every sigma above is "
+                "the noise alone (docs/error-budget.md)")
+        if hint is not None and hint.sources:
+            worst = max(hint.contribution, key=lambda n: hint.contribution[n].get("pendulum_length", 0.0)
+                        / max(hint.sigma_noise[n], 1e-300))
+            shift = hint.contribution[worst]["pendulum_length"]
+            value = result.params[worst].value
+            pct = f" ({100 * shift / abs(value):.2g} %)" if value else ""
+            line += (f"; 1 mm of error in pendulum_length alone would move {worst} by {shift:.3g} "
+                     f"{result.params[worst].unit}{pct}, {shift / hint.sigma_noise[worst]:.0f} sigma")
+        return [line]
+    srcs = budget.sources
+    head = f"{'parameter':12s} {'noise':>10s} " + " ".join(f"{SHORT.get(s, s):>10s}" for s in srcs) \
+        + f" {'total':>10s} {'total %':>8s}  unit"
+    lines = ["error budget (1 sigma; inputs: " + ", ".join(
+        f"{SHORT.get(s, s)} = {s} +- {budget.input_sigma[s]:g} {budget.source_unit(s)}" for s in srcs) + "):",
+        head, "-" * len(head)]
+    for p in result.params:
+        if p.name not in budget.sigma_total or not (everything or p.name in INERTIA):
+            continue
+        tot = budget.sigma_total[p.name]
+        pct = f"{100 * tot / abs(p.value):7.3f}%" if p.value != 0 else f"{'':8s}"
+        lines.append(f"{p.name:12s} {budget.sigma_noise[p.name]:10.3g} "
+                     + " ".join(f"{budget.contribution[p.name].get(s, 0.0):10.3g}" for s in srcs)
+                     + f" {tot:10.3g} {pct}  {p.unit}")
+    if budget.unstated:
+        lines.append("taken as exact (no uncertainty stated): " + ", ".join(budget.unstated))
+    if budget.estimated:
+        lines.append("estimated from the data (their stated uncertainty does not apply): "
+                     + ", ".join(budget.estimated))
+    lines += [f"note: {n}" for n in budget.notes]
+    return lines
+
+
 def fit_table(result: FitResult, rig: Rig, truth: dict[str, float] | None = None,
-              everything: bool = False) -> str:
-    """A plain-text table of estimates (sigma, corrected sigma, percent), residual RMS and warnings."""
+              everything: bool = False, budget: Budget | None = None, hint: Budget | None = None) -> str:
+    """A plain-text table of estimates (sigma, corrected sigma, percent), residual RMS and warnings,
+    then the error budget (budget_lines) when `budget` is given."""
     lines = []
     head = f"{'parameter':12s} {'estimate':>12s} {'sigma':>10s} {'sigma_c':>10s} {'sigma %':>8s}  {'unit':7s}"
     if truth:
@@ -86,6 +138,10 @@ def fit_table(result: FitResult, rig: Rig, truth: dict[str, float] | None = None
             continue
         res = rig.resolution[j]
         lines.append(f"{c:8s} {rms:13.4g} {res:11.4g} {rms / res:7.2f}  {CHANNEL_UNITS[c]}")
+    extra = budget_lines(result, budget, hint, everything)
+    if extra:
+        lines.append("")
+        lines += extra
     lines.append("")
     lines.append(status_line(result))
     for w in result.warnings:

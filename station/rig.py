@@ -24,6 +24,22 @@ DEFAULT_RESOLUTION: tuple[float, float, float, float, float, float] = (
     1.745e-5, 1.745e-5, 1.745e-5, 0.002, 0.001, 0.003)
 ORIENTATION_RANGE_DEG = (-180.0, 360.0)
 
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "pendulum_length": (0.01, 100.0),     # [m]
+    "half_separation": (0.001, 100.0),    # [m]
+    "arm_mass": (0.0, 1e5),               # [kg]
+    "arm_cg": (1e-3, 100.0),              # [m]
+    "arm_inertia": (0.0, 1e6),            # [kg m^2]
+    "mass": (1e-3, 1e6),                  # [kg]
+    "imu_position": (-100.0, 100.0),      # [m], each axis
+    "filter_delay": (0.0, 1.0),           # [s]
+    "resolution_gyro": (1e-9, 1.0),       # [rad/s]
+    "resolution_accel": (1e-9, 10.0),     # [m/s^2]
+}
+"""Inclusive [low, high] of every rig value the station accepts from a rig file: from a 1 g micro
+drone on 1 cm of thread to an airliner (A380: 575 t, 80 m span) in a hangar; outside them the
+physics overflows or degenerates (docs/rig-file.md)."""
+
 
 @dataclass(frozen=True)
 class Rig:
@@ -40,6 +56,8 @@ class Rig:
     imu_orientation_deg : nominal (psi_M, theta_M, phi_M), yaw-pitch-roll of F_M relative to F_B [deg]
     filter_delay : group delay of the anti-aliasing filters [s]
     resolution : (p, q, r [rad/s], ax, ay, az [m/s^2]) resolution of each channel
+    uncertainty : ((SOURCE, sigma), ...) the stated 1-sigma uncertainty of measured values
+        (UNCERTAIN names and units; the rig file's [uncertainty] table); () if none is stated
     source : path the rig was read from, for messages; None if built in code
     text : the TOML text the rig was parsed from; None if built in code
 
@@ -56,5 +74,23 @@ class Rig:
     arm_mass: float | None = None
     arm_cg: float | None = None
     arm_inertia: float | None = None
+    uncertainty: tuple[tuple[str, float], ...] = ()
     source: str | None = field(default=None, compare=False)
     text: str | None = field(default=None, compare=False, repr=False)
+
+
+UNCERTAIN: dict[str, tuple[str, str]] = {
+    "pendulum_length": ("m", "R_o, the arms' length between the hinge lines"),
+    "half_separation": ("m", "d, half the distance between the arms"),
+    "mass": ("kg", "m, the suspended mass"),
+    "imu.position.x": ("m", "x_M, the IMU's position along X_B"),
+    "imu.position.y": ("m", "y_M, the IMU's position along Y_B"),
+    "imu.position.z": ("m", "z_M, the IMU's position along Z_B"),
+    "arm_mass": ("kg", "each arm's mass"),
+    "arm_cg": ("m", "each arm's c.g. below its upper hinge"),
+    "arm_inertia": ("kg m^2", "each arm's moment of inertia about its c.g."),
+    "filter_delay": ("s", "the anti-aliasing filters' group delay"),
+}
+"""The measured inputs whose 1-sigma uncertainty a rig file may state ([uncertainty] table, with the
+rig file's own key names: `imu.position` is one list of three), with their units
+(station.estimation.budget)."""

@@ -111,13 +111,19 @@ def test_fit_json_shape(capsys, recording):
     # the default model: exact kinematics, and the arms the rig file weighs
     assert obj["converged"] is True and obj["model"] == "linear+nonlinear-kinematics+arm-dynamics"
     assert obj["model_mismatch"] is None
-    assert obj["parameters"]["arm_mass"] == {"value": 15.0, "sigma": None, "sigma_corrected": None, "unit": "kg",
-                                             "status": "fixed"}
-    names = {"r", "e", "Iy_B", "Iz_B", "Iyz_B", "psi_M", "theta_M", "phi_M", "x_M", "y_M", "z_M", "R_l",
-             "bias_p", "bias_q", "bias_r"}
+    assert obj["parameters"]["arm_mass"] == {"value": 15.0, "sigma": None, "sigma_corrected": None,
+                                             "sigma_total": None, "budget": None, "unit": "kg", "status": "fixed"}
+    names = {"r", "e", "Iy_B", "Iz_B", "Iyz_B", "x_M", "y_M", "z_M", "R_l", "bias_p", "bias_q", "bias_r"}
     assert names <= set(obj["parameters"])
     for n in names:
+        assert set(obj["parameters"][n]) == {"value", "sigma", "sigma_corrected", "sigma_total", "budget", "unit",
+                                             "status"}
+    for n in ("psi_M", "theta_M", "phi_M"):
         assert set(obj["parameters"][n]) == {"value", "sigma", "sigma_corrected", "unit", "status"}
+    # no [uncertainty] in the rig file: the total is the noise's sigma, and the budget says so
+    assert obj["parameters"]["r"]["sigma_total"] == obj["parameters"]["r"]["sigma"]
+    assert obj["parameters"]["r"]["budget"] == {"noise": obj["parameters"]["r"]["sigma"]}
+    assert obj["budget"]["sources"] == {} and "pendulum_length" in obj["budget"]["unstated"]
     assert obj["parameters"]["Iz_B"]["unit"] == "kg m^2" and obj["parameters"]["psi_M"]["unit"] == "deg"
     assert obj["parameters"]["y_M"]["status"] == "fixed" and obj["parameters"]["y_M"]["sigma"] is None
     assert set(obj["residual_rms"]) == {"p", "q", "r", "ax", "ay", "az"}

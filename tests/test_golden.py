@@ -3,11 +3,11 @@
 tests/golden/fits-e05ef2d.json holds, as float.hex(), the fits made on main before the architecture
 change (commit e05ef2d): the 20 seeds of the honesty study, the seed-0 swing gyro-only and the
 8 Crazyflie real-data yaw fits. On the machine that made them today's fits are equal bit for bit;
-the tests allow 1e-12 relative so that another BLAS build's last-bit rounding does not fail them,
+the tests allow 1e-9 relative so that another CPU's or BLAS build's rounding does not fail them,
 while any change of the arithmetic (an equation, a step, a start value) does.
 
 tests/golden/fit-beaver-seed0.json is `station fit --model linear --json` of `station simulate
---physics linear` (the preset's default seed): every key and string equal, every number within 1e-12
+--physics linear` (the preset's default seed): every key and string equal, every number within 1e-9
 relative. (The file was written before the architecture change; since then the JSON gained the
 keys "identifiability" and "model_mismatch", which the test checks are there and otherwise ignores.)
 """
@@ -27,10 +27,13 @@ from station.series import ImuSeries
 
 GOLDEN = Path(__file__).parent / "golden"
 FITS = json.loads((GOLDEN / "fits-e05ef2d.json").read_text())["fits"]
-REL = 1e-12
+# Bit for bit on the machine that wrote the golden file; on another CPU, OpenBLAS picks other
+# kernels whose summation order moves sigma by ~1e-12 relative (seen: 1.3e-12 on an AMD EPYC), so
+# the contract is the issue's 1e-9 relative.
+REL = 1e-9
 
 
-def assert_fit_equals(res, ref: dict, where: str) -> None:
+def assert_fit_equals(res, ref: dict, where: str, rel: float = REL) -> None:
     assert res.converged == ref["conv"] and res.iterations == ref["iters"], where
     assert res.warnings == ref["warnings"], where
     for field, got in (("values", {p.name: p.value for p in res.params}), ("sigma", res.sigma),
@@ -42,7 +45,16 @@ def assert_fit_equals(res, ref: dict, where: str) -> None:
             if math.isnan(w):
                 assert math.isnan(g), (where, field, k)
             else:
-                assert abs(g - w) <= REL * max(abs(w), 1e-300), (where, field, k, g.hex(), w.hex())
+                # a value that is zero within its sigma (a held direction, tau_0 ~ 1e-12 m) is
+                # compared on the scale of its sigma, not of its own rounding noise
+                scale = abs(w)
+                sigma = float.fromhex(ref["sigma"].get(k, "nan"))
+                if field == "values" and not math.isnan(sigma):
+                    scale = max(scale, abs(sigma))
+                # a held value with no sigma (tau_0 of a swing without lateral sway: ~1e-12 m of
+                # rounding noise) needs an absolute floor, far below any physical resolution
+                floor = 1e-9 if field == "values" and math.isnan(sigma) else 1e-300
+                assert abs(g - w) <= max(rel * scale, floor), (where, field, k, g.hex(), w.hex())
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -55,7 +67,9 @@ def test_gyro_only_fits_as_before():
     rig, s = beaver_swing(0)
     y = s.y.copy()
     y[:, 3:] = np.nan
-    assert_fit_equals(fit(ImuSeries(s.t, y, s.t_acq), rig), FITS["gyro"], "gyro-only")
+    # without accelerometers e is barely determined (sigma 0.16 m): the information matrix's
+    # conditioning amplifies another CPU's rounding to ~3e-9 in its sigma
+    assert_fit_equals(fit(ImuSeries(s.t, y, s.t_acq), rig), FITS["gyro"], "gyro-only", rel=1e-7)
 
 
 @pytest.mark.parametrize("axis,run", [(a, k) for a in ("Izz", "Iyy") for k in (1, 2, 3, 4)])
@@ -71,8 +85,10 @@ def test_real_data_fits_as_before(axis, run):
     assert_fit_equals(tr.yaw_fit(series, rig, axis), FITS[f"real-{axis}-{run}"], f"{axis} run {run}")
 
 
-ADDED = ("identifiability", "model_mismatch")
+ADDED = ("identifiability", "model_mismatch", "budget")
 """Keys `fit --json` gained after the golden file was written (additions, not changes)."""
+ADDED_PER_PARAMETER = ("sigma_total", "budget")
+"""Keys every parameter of `fit --json` gained (the error budget)."""
 
 
 def _same(got, want, path="$"):
@@ -80,6 +96,10 @@ def _same(got, want, path="$"):
         if path == "$":
             assert all(k in got for k in ADDED), path
             got = {k: v for k, v in got.items() if k not in ADDED}
+        if path.startswith("$.parameters.") and path.count(".") == 2 and "status" in want \
+                and want["status"] != "derived":
+            assert all(k in got for k in ADDED_PER_PARAMETER), path
+            got = {k: v for k, v in got.items() if k not in ADDED_PER_PARAMETER}
         assert isinstance(got, dict) and list(got) == list(want), (path, sorted(set(got) ^ set(want)))
         for k in want:
             if k != "software_version":

@@ -151,3 +151,47 @@ def test_crazyflie_default_statuses(realdata, axis, run, model):
     if ident.held:
         assert any(w.startswith("directions the data do not determine (held") for w in res.warnings)
     assert not any(w.startswith("not converged") for w in res.warnings)
+
+
+# --- the diagnosis on real data (docs/realdata.md, bench/realdata_diagnosis.py) ---------------------
+
+def _yaw_inertia(result, rig) -> float:
+    v = result.params.values()
+    d2 = rig.half_separation ** 2
+    return v["Iz_B"] * d2 / (d2 - v["e"] ** 2)
+
+
+def test_the_diagnosis_names_nothing_it_cannot_stand_behind_on_a_real_swing(realdata):
+    """Izz-1 with the default model: the residuals (2.5, 4.3, 5.7 resolutions in p, q, r, not white:
+    the drone's own pitch and roll, which the four-degree-of-freedom rig model does not contain) are
+    reported as unexplained, with their lines located; no hypothesis is accepted (before the
+    coloured-residual scaling of the likelihood ratio, gyro-scale was, with k_p = -0.02 +- 1.9: a
+    confident wrong name). The yaw inertia the data determine is unchanged."""
+    from station.diagnosis.engine import diagnose
+    rig, series, res = default_fit("Izz", 1, "default")
+    d = diagnose(series, rig)
+    assert d.base_model == default_model(rig)
+    assert d.accepted == [], [(s.accepted, s.statistic, s.colour_factor) for s in d.steps]
+    swing = [u for u in d.unexplained if u.channel == "r"]
+    assert any(u.what == "not white" for u in swing)
+    assert any(u.frequency is not None and u.location for u in d.unexplained)
+    assert _yaw_inertia(d.fit, rig) == pytest.approx(_yaw_inertia(res, rig), rel=1e-3)
+
+
+def test_the_diagnosis_finds_the_nonlinear_kinematics_in_a_real_swing(realdata):
+    """Izz-2 from the paper's linear model: nonlinear-kinematics is accepted, its amplitude factor
+    kappa_nl estimated at the physics' value 1 (measured 1.005 +- 0.078), the yaw-rate residual falls
+    (5.7 to 5.1 resolutions) and the yaw inertia moves toward upstream's period value (I_psi +1.4 %
+    to +0.6 %: the small-angle period overstates it by the amplitude's share)."""
+    from station.diagnosis.engine import diagnose
+    rig = load_rig(RIGS / "crazyflie-izz.toml")
+    series = import_csv(DATA / "BaseModel" / "BaseModel_Izz_Log-2.csv", rig, MAPS)
+    d = diagnose(series, rig, "linear")
+    assert d.accepted[:1] == ["nonlinear-kinematics"], d.notes
+    step = d.steps[0]
+    kappa, sigma = step.estimates["kappa_nl"]
+    assert abs(kappa - 1.0) < 2.5 * sigma and sigma < 0.2
+    assert step.residual_rms_after["r"] < step.residual_rms_before["r"]
+    before = abs(_yaw_inertia(d.base_fit, rig) / UPSTREAM["Izz"] - 1)
+    after = abs(_yaw_inertia(d.fit, rig) / UPSTREAM["Izz"] - 1)
+    assert after < before

@@ -235,12 +235,13 @@ def test_unknown_key_typo():
 
 def test_unknown_table():
     message = rig_error(GOOD + "[camera]\nfov = 3\n")
-    assert message == "rig.toml: unknown table [camera] (expected one of: version, [rig], [body], [imu])"
+    assert message == ("rig.toml: unknown table [camera] "
+                       "(expected one of: version, [rig], [body], [imu], [uncertainty])")
 
 
 def test_unknown_top_level_key():
     message = rig_error("versoin = 1\n" + GOOD.replace("version = 1\n", ""))
-    assert message == "rig.toml: unknown key versoin (expected one of: version, [rig], [body], [imu])"
+    assert message == "rig.toml: unknown key versoin (expected one of: version, [rig], [body], [imu], [uncertainty])"
 
 
 def test_wrong_version():
@@ -266,3 +267,94 @@ def test_missing_table():
 def test_table_given_as_value():
     message = rig_error("body = 3\n" + replace("[body]\nmass = 2116.0\n", ""))
     assert message == "rig.toml: body must be a table [body], found 3"
+
+
+# --- plausible ranges (issue 8, item 7): values that overflowed or degenerated the physics --------
+
+from station.io.rigfile import check_plausible  # noqa: E402
+from station.rig import PLAUSIBLE  # noqa: E402
+
+
+def plausible_error(text: str, tmp_path, name: str = "rig.toml") -> str:
+    """The one-line RigFileError load_rig raises for `text` written to a file."""
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(RigFileError) as info:
+        load_rig(path)
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(f"{path}: ")
+    return message.removeprefix(f"{path}: ")
+
+
+@pytest.mark.parametrize("old, new, expected", [
+    ("pendulum_length = 2.5", "pendulum_length = 1e308",
+     "[rig] pendulum_length must be within [0.01, 100] m for a plausible rig (docs/rig-file.md), found 1e+308"),
+    ("pendulum_length = 2.5", "pendulum_length = 1e23", "[rig] pendulum_length must be within [0.01, 100] m"),
+    ("half_separation = 1.0", "half_separation = 1e-200",
+     "[rig] half_separation must be within [0.001, 100] m"),
+    ("mass = 2116.0", "mass = 1e300", "[body] mass must be within [0.001, 1e+06] kg"),
+    ("filter_delay = 0.05", "filter_delay = 1e6", "[imu] filter_delay must be within [0, 1] s"),
+    ("arm_mass = 15.0", "arm_mass = 1e7", "[rig] arm_mass must be within [0, 100000] kg"),
+    ("position = [0.95, 0.25, 0.30]", "position = [0.95, -1e9, 0.30]",
+     "[imu] position[1] (y) must be within [-100, 100] m"),
+    ("0.002, 0.001, 0.003]", "0.002, 1e-300, 0.003]", "[imu] resolution[4] (ay) must be within [1e-09, 10] m/s^2"),
+    ("1.745e-5, 1.745e-5, 1.745e-5,", "1.745e-5, 5.0, 1.745e-5,",
+     "[imu] resolution[1] (q) must be within [1e-09, 1] rad/s"),
+    ("mass = 2116.0", "mass = 1.0", "[rig] arm_mass must be at most 10 times [body] mass (10 kg)"),
+    ("arm_mass = 15.0", "arm_mass = 15.0\narm_cg = 3.0", "[rig] arm_cg must be at most [rig] pendulum_length (2.5 m)"),
+])
+def test_implausible_values_are_one_line_errors(tmp_path, old, new, expected):
+    message = plausible_error(replace(old, new), tmp_path)
+    assert message.startswith(expected), message
+    assert parse_rig(replace(old, new)) is not None      # parse_rig alone checks signs and finiteness
+
+
+def test_range_bounds_are_inclusive_and_each_is_enforced():
+    base = parse_rig(GOOD)
+    from dataclasses import replace as dc_replace
+    for attr, key in (("pendulum_length", "pendulum_length"), ("half_separation", "half_separation"),
+                      ("mass", "mass"), ("filter_delay", "filter_delay")):
+        lo, hi = PLAUSIBLE[key]
+        for v in (lo, hi):
+            rig = dc_replace(base, **{attr: v}, arm_mass=None)
+            assert check_plausible(rig) is rig
+        for v in (lo * 0.5 if lo > 0 else -1e-9, hi * 1.5):
+            with pytest.raises(RigFileError, match=f"{key} must be within"):
+                check_plausible(dc_replace(base, **{attr: v}, arm_mass=None))
+
+
+def test_the_rigs_the_station_knows_stay_valid():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    for name in presets():
+        check_plausible(load_preset(name))
+    for path in sorted((root / "docs/realdata").glob("*.toml")):
+        check_plausible(load_rig(path))
+    crazyflie = Rig(0.6, 0.015, 0.034, (0.0, 0.0, 0.02), (0.0, 0.0, 180.0), 0.0,
+                    (0.001, 0.001, 0.001, 0.002, 0.001, 0.003))
+    beaver = Rig(2.5, 1.0, 2116.0, (0.95, 0.25, 0.30), arm_mass=15.0)
+    assert check_plausible(crazyflie) is crazyflie and check_plausible(beaver) is beaver
+
+
+@pytest.mark.parametrize("old, new", [
+    ("pendulum_length = 2.5", "pendulum_length = 1e308"),
+    ("pendulum_length = 2.5", "pendulum_length = 1e23"),
+    ("half_separation = 1.0", "half_separation = 1e-200"),
+    ("mass = 2116.0", "mass = 1e300"),
+    ("filter_delay = 0.05", "filter_delay = 1e6"),
+])
+def test_station_fit_and_simulate_refuse_them_in_one_line(tmp_path, capsys, old, new):
+    """The cases of issue 8 that gave OverflowError/LinAlgError tracebacks or "converged"."""
+    from station.cli import main
+    rig = tmp_path / "rig.toml"
+    rig.write_text(replace(old, new))
+    out = tmp_path / "x.mcap"
+    for argv in (["simulate", "--rig", str(rig), "--seconds", "5", "-o", str(out)],
+                 ["fit", str(out), "--rig", str(rig)]):
+        if argv[0] == "fit":
+            assert main(["simulate", "--seconds", "12", "-o", str(out)]) == 0
+        code = main(argv)
+        _, err = capsys.readouterr()
+        assert code == 2 and "Traceback" not in err
+        lines = err.strip().splitlines()
+        assert lines[-1].startswith("error: ") and new.split(" = ")[0] in lines[-1] and "plausible" in lines[-1]

@@ -295,10 +295,13 @@ def test_a_held_direction_constrains_every_step_and_the_covariance(beaver):
     dec = solver._decompose(Mi, FitOptions().svd_threshold, C)
     assert dec[1].shape == (len(free), len(free) - 2) and dec[3].shape == (len(free) - 2, len(free))
     for cand in solver._steps(dec, g):
-        scale = np.abs(C).T @ np.abs(cand)
+        # zero to rounding on the scale of the whole step (a lone component that should be 0 comes
+        # out exactly 0 with some BLAS kernels and ~1e-18 with others)
+        scale = np.abs(C).T @ np.abs(cand) + np.linalg.norm(C, axis=0) * np.linalg.norm(cand)
         assert np.all(np.abs(C.T @ cand) <= 1e-12 * scale)
     cov, dropped = solver.pseudo_inverse(dec, free)
-    assert np.all(np.abs(C.T @ cov) <= 1e-12 * (np.abs(C).T @ np.abs(cov)))
+    scale = np.abs(C).T @ np.abs(cov) + np.outer(np.linalg.norm(C, axis=0), np.linalg.norm(cov, axis=0))
+    assert np.all(np.abs(C.T @ cov) <= 1e-12 * scale)
     assert dropped == ()
     plain = solver._decompose(Mi, FitOptions().svd_threshold)
     for a, b in zip(plain, solver._decompose(Mi, FitOptions().svd_threshold, np.zeros((len(free), 0)))):

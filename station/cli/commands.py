@@ -1,7 +1,8 @@
-"""The fitting commands: simulate, import, fit, demo. Parse, call one function, print; no physics here."""
+"""The fitting commands: simulate, import, fit, diagnose, calibrate, demo (parse, call, print; no physics)."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import click
@@ -22,6 +23,50 @@ def _recording_path(path: str) -> Path:
     if not p.exists():
         raise StationError(f"{p}: no such recording")
     return p
+
+
+_PARTIAL = click.option("--partial", is_flag=True,
+                        help="use what could be read of an unfinished or damaged file (said on stderr)")
+
+
+def _refuse_breaks(rec, selected) -> None:
+    """Say where the recording's time axis breaks (a jump of the device's clock, a reset, a stretch
+    without samples: drivers.counters, station.swings.time_breaks), and refuse a selection that
+    spans a break: its samples are not on one time axis."""
+    from ..swings import time_breaks
+    t = rec.series.t
+    breaks = time_breaks(t)
+    counts = rec.counts
+    dropped = counts.get("out_of_order", 0)
+    if dropped:
+        click.echo(f"note: {rec.path}: the recorder dropped {dropped} sample(s) out of time order", err=True)
+    if not breaks.size:
+        return
+    where = ", ".join(f"{t[i - 1]:.2f} - {t[i]:.2f} s" for i in breaks[:5]) + (", ..." if breaks.size > 5 else "")
+    jumps = counts.get("time_jumps", 0)
+    why = (f"the device's clock jumped or restarted {jumps} time(s)" if jumps else
+           "the device's clock jumped or restarted, or it sent nothing")
+    click.echo(f"note: {rec.path}: the time axis breaks {breaks.size} time(s), at t = {where} ({why}); "
+               "no swing spans a break", err=True)
+    s = selected.t
+    for i in breaks:
+        if s.size and s[0] <= t[i - 1] and s[-1] >= t[i]:
+            raise StationError(f"{rec.path}: the samples selected ({s[0]:.2f} - {s[-1]:.2f} s) span the break "
+                               f"in the time axis at t = {t[i - 1]:.2f} - {t[i]:.2f} s; a fit cannot span it: "
+                               "choose --from/--to within one part, or --swing K")
+
+
+def _read_whole(path: str, partial: bool):
+    """The recording at path; StationError if only a part of it could be read, unless partial."""
+    from ..io.recording import read_recording
+    rec = read_recording(_recording_path(path))
+    for note in rec.notes:
+        click.echo(f"note: {note}", err=True)
+    if rec.problem:
+        if not partial:
+            raise StationError(f"{rec.path}: {rec.problem}; --partial uses what was read")
+        click.echo(f"warning: {rec.path}: {rec.problem}; --partial: using what was read", err=True)
+    return rec
 
 
 @cli.command()
@@ -74,13 +119,19 @@ def simulate(rig_path, truth_path, preset, seconds, seed, physics, effects, push
 @click.option("--map", "maps", multiple=True, metavar="CH=COLUMN[:UNIT]",
               help="channel from another column/unit, e.g. t=Time:ms, q=yGyro:deg/s (repeatable)")
 @click.option("-o", "--out", type=click.Path(dir_okay=False), help="MCAP file (default recordings/<name>.mcap)")
-def import_(csv_path, rig_path, maps, out) -> None:
+@click.option("--partial", is_flag=True, help="drop the lines that cannot be read (a stray quote), saying which")
+def import_(csv_path, rig_path, maps, out, partial) -> None:
     """Import a CSV log (t,p,q,r,ax,ay,az; t = acquisition time) into an MCAP recording."""
     from ..io.importers import import_csv, parse_map
     from ..io.recording import RecordingWriter
     from ..io.rigfile import load_rig
     rig = load_rig(rig_path)
-    series = import_csv(csv_path, rig, dict(parse_map(m) for m in maps) or None)
+    series = import_csv(csv_path, rig, dict(parse_map(m) for m in maps) or None, partial=partial)
+    dropped = series.meta.get("dropped_bad_lines") or []
+    if dropped:
+        shown = ", ".join(map(str, dropped[:10])) + (", ..." if len(dropped) > 10 else "")
+        click.echo(f"warning: {csv_path}: --partial: dropped {len(dropped)} line(s) with a stray quote: "
+                   f"line {shown}", err=True)
     out = Path(out) if out else RECORDINGS / (Path(csv_path).stem + ".mcap")
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists():
@@ -106,20 +157,21 @@ def import_(csv_path, rig_path, maps, out) -> None:
 @click.option("--max-iterations", type=click.IntRange(1, 1000), help="Gauss-Newton iterations at most (40)")
 @click.option("--swing", "swing_index", type=click.IntRange(0), metavar="K",
               help="fit the K-th swing found in the recording (0 = first; see `station list`)")
+@_PARTIAL
 def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything, max_iterations,
-            swing_index) -> None:
+            swing_index, partial) -> None:
     """Fit a recording (PATH, or `latest` in recordings/) and print the estimates."""
     from ..estimation import FitOptions, fit_swing
-    from ..io.recording import read_recording
-    from ..io.results import enter_marks, fit_to_json, fits_path, read_fits
+    from ..io.results import enter_marks, error_budget, fit_to_json, fits_path, read_fits
     from ..io.rigfile import load_rig
     from ..report import fit_table
-    rec = read_recording(_recording_path(path))
+    rec = _read_whole(path, partial)
     rig = load_rig(rig_path) if rig_path else rec.rig
     stored = fits_path(rec.path)
     marks = enter_marks(read_fits(stored)) if stored.exists() else []
 
     def said(sel) -> None:
+        _refuse_breaks(rec, sel.series)
         if sel.note:
             click.echo(f"note: {sel.note}", err=True)
         if not as_json:
@@ -131,12 +183,26 @@ def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything,
                           swing=swing_index, marks=marks, where=str(rec.path),
                           options=FitOptions(max_iterations=max_iterations) if max_iterations else None,
                           progress=None if as_json else _progress, on_selected=said)
+    budget = error_budget(result, rig)
     if as_json:
-        click.echo(json.dumps(fit_to_json(result, rig), indent=1))
+        click.echo(json.dumps(fit_to_json(result, rig, budget), indent=1))
     else:
-        click.echo(fit_table(result, rig, everything=everything))
+        hint = None
+        if budget is not None and not budget.sources and result.converged:
+            hint = _tape_hint(result, rig)
+        click.echo(fit_table(result, rig, everything=everything, budget=budget, hint=hint))
     _fail_unless_converged(result)
     _fail_on_mismatch(result, rig, rec.path)
+
+
+def _tape_hint(result, rig):
+    """The budget of 1 mm of pendulum-length error, to say what an unstated uncertainty hides."""
+    from ..errors import StationError
+    from ..estimation.budget import consider
+    try:
+        return consider(result, rig, {"pendulum_length": 0.001})
+    except StationError:
+        return None
 
 
 EXIT_NOT_CONVERGED = 1
@@ -169,20 +235,21 @@ def _fail_on_mismatch(result, rig, path) -> None:
 @click.option("--alpha", type=click.FloatRange(0, 0.5, min_open=True), default=1e-3, show_default=True,
               help="level of each likelihood-ratio test")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_json) -> None:
+@_PARTIAL
+def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_json, partial) -> None:
     """Show what the model gets wrong, name the cause, extend the model and measure the gain."""
     from ..diagnosis.engine import diagnose
     from ..diagnosis.report import diagnosis_text, diagnosis_to_json
     from ..estimation import select
-    from ..io.recording import read_recording
     from ..io.results import enter_marks, fit_to_json, fits_path, read_fits
     from ..io.rigfile import load_rig
     from ..estimation.problem import check_series
-    rec = read_recording(_recording_path(path))
+    rec = _read_whole(path, partial)
     rig = load_rig(rig_path) if rig_path else rec.rig
     stored = fits_path(rec.path)
     marks = enter_marks(read_fits(stored)) if stored.exists() else []
     sel = select(rec.series, t_from, t_to, swing_index, marks, str(rec.path))
+    _refuse_breaks(rec, sel.series)
     if sel.note:
         click.echo(f"note: {sel.note}", err=True)
     check_series(sel.series)
@@ -192,6 +259,62 @@ def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_jso
         click.echo(json.dumps(diagnosis_to_json(d, fit_to_json(d.fit, rig)), indent=1))
     else:
         click.echo(diagnosis_text(d, rig))
+
+
+@cli.command("calibrate")
+@click.argument("bare_path", metavar="BARE")
+@click.argument("weighted_path", metavar="WEIGHTED")
+@click.option("--weight", "weight_text", required=True, metavar="MASS@X,Y,Z",
+              help="the test weight of WEIGHTED: mass [kg] at X,Y,Z [m] from O in F_B of the bare swing")
+@click.option("--rig", "rig_path", type=click.Path(dir_okay=False), help="the bare swing's rig file (default: BARE's)")
+@click.option("--model", default=None, metavar="MODEL", help="the base model (default: as `station fit`)")
+@click.option("-o", "--out", type=click.Path(dir_okay=False), default="calibrated-rig.toml", show_default=True,
+              help="the rig file to write (never replaced)")
+@_PARTIAL
+def calibrate_cmd(bare_path, weighted_path, weight_text, rig_path, model, out, partial) -> None:
+    """Calibrate the pendulum length from a bare swing and one with a known test weight."""
+    from ..estimation import select
+    from ..estimation.calibration import calibrate, parse_weight
+    from ..io.rigfile import dump_rig, load_rig
+    weight = parse_weight(weight_text)
+    out = Path(out)
+    if out.exists():
+        raise StationError(f"{out}: exists already (never replaced; choose -o)")
+    recs = [_read_whole(p, partial) for p in (bare_path, weighted_path)]
+    rig = load_rig(rig_path) if rig_path else recs[0].rig
+    series = []
+    for rec in recs:
+        sel = select(rec.series, where=str(rec.path))
+        _refuse_breaks(rec, sel.series)
+        if sel.note:
+            click.echo(f"note: {sel.note}", err=True)
+        series.append(sel.series)
+    click.echo(f"calibrating the pendulum length from {recs[0].path} (bare) and {recs[1].path} "
+               f"(with {weight}) ...", err=True)
+    cal = calibrate(series[0], series[1], rig, weight, model=model, weighted_rig=recs[1].rig)
+    for n in cal.notes:
+        click.echo(f"note: {n}", err=True)
+    if not cal.converged:
+        click.echo(f"error: the joint fit did not converge after {cal.iterations} iterations: {cal.reason}",
+                   err=True)
+        raise click.exceptions.Exit(EXIT_NOT_CONVERGED)
+    change = cal.R_o - cal.stated_R_o
+    sigma = max(cal.sigma_R_o, cal.sigma_R_o_corrected)
+    click.echo(f"pendulum_length: stated {cal.stated_R_o:.6g} m, calibrated {cal.R_o:.6g} +- {sigma:.2g} m "
+               f"(change {1e3 * change:+.3f} mm, {change / sigma:+.1f} sigma)")
+    if abs(cal.tilt) > 0:
+        click.echo(f"the weighted swing hung pitched by {math.degrees(cal.tilt):+.2f} deg")
+    for name in ("r", "e", "Iy_B", "Iz_B", "Iyz_B"):
+        p = cal.bare.params[name]
+        s = cal.bare.sigma.get(name)
+        click.echo(f"  bare swing {name:6s} {p.value:12.6g} +- {s:.3g} {p.unit}" if s is not None
+                   else f"  bare swing {name:6s} {p.value:12.6g} {p.unit} ({p.status})")
+    try:
+        with open(out, "x") as f:
+            f.write(dump_rig(cal.rig))
+    except OSError as e:
+        raise StationError(f"{out}: cannot write the calibrated rig file: {e.strerror}") from None
+    click.echo(f"wrote {out}: pendulum_length = {cal.R_o:.6g} m, [uncertainty] pendulum_length = {sigma:.2g} m")
 
 
 @cli.command()

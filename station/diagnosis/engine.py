@@ -20,6 +20,18 @@ Starting from a fit of the base model (the station's default for the rig, or one
    ratio LR = 2 (J_current - J_extended) ~ chi^2(k_h), with AIC and BIC. The best is accepted if its
    LR p-value is below `alpha` (default 1e-3 per test: with ten hypotheses a family-wise level of
    about 1 %); the model is extended, and steps 3-4 repeat until nothing significant is left.
+   LR's chi-square law assumes white residuals under the extended model. When they are coloured
+   (a model error none of the hypotheses removes, as in real data), the naive LR overstates the
+   evidence by the residuals' correlation length; it is scaled down (Satorra & Bentler) by
+
+       c = tr(P_hh^-1 P_c,hh) / k_h  (at least 1)
+
+   with P the extended fit's Cramer-Rao covariance and P_c its coloured-residual one (Morelli &
+   Klein: station.estimation.solver.coloured_middle) of the tested parameters: c ~ 1 for white
+   residuals, the variance inflation of the tested parameters otherwise. And the gain must be the
+   hypothesis's: if its parameters stay at their null values within their sigma (the Wald statistic
+   is not significant), the refit has found a better optimum of the current model instead, which
+   the diagnosis continues from without accepting the hypothesis.
 5. What is left over: every channel still not white or above its resolution, with its lines and
    where they lie, is reported as unexplained, never forced onto the nearest name.
 
@@ -85,11 +97,11 @@ class Candidate:
 class Step:
     """One accepted extension with its evidence and gain.
 
-    statistic, dof, p_value : the likelihood-ratio test;  delta_aic, delta_bic : extended minus
-    current (negative: better);  log_likelihood_before/after [nats];  residual_rms_before/after:
+    statistic, dof, p_value : the likelihood-ratio test (LR / colour_factor, see the module
+    docstring);  delta_aic, delta_bic : extended minus current (negative: better; from the raw LR);  log_likelihood_before/after [nats];  residual_rms_before/after:
     per channel [rad/s, m/s^2];  white_before/after per channel;  shift_sigma: how far each
     inertia estimate moved, in the extended fit's sigma;  estimates: the tested parameters' values
-    and sigmas;  note: e.g. the unit error named
+    and sigmas;  note: e.g. the unit error named;  colour_factor : c of the module docstring [-]
     """
 
     accepted: str
@@ -107,6 +119,7 @@ class Step:
     shift_sigma: dict[str, float]
     estimates: dict[str, tuple[float, float]]
     note: str = ""
+    colour_factor: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +163,37 @@ class Diagnosis:
     def rejected_base(self) -> bool:
         """True if the base model was extended (some hypothesis was significant)."""
         return bool(self.accepted)
+
+
+def colour_factor(res: FitResult, tested: Sequence[str]) -> float:
+    """c = tr(P_hh^-1 P_c,hh) / k_h, at least 1: how much coloured residuals inflate the variance
+    of the tested parameters of the fit `res` (module docstring, step 4) [-]."""
+    names = [t for t in tested if t in res.sigma]
+    if not names or res.covariance_corrected is None:
+        return 1.0
+    i = [res.covariance.names.index(t) for t in names]
+    P = res.covariance.matrix[np.ix_(i, i)]
+    Pc = res.covariance_corrected.matrix[np.ix_(i, i)]
+    d = np.sqrt(np.maximum(np.diag(P), 1e-300))
+    c = float(np.trace(np.linalg.pinv(P / np.outer(d, d), rcond=1e-10) @ (Pc / np.outer(d, d)))) / len(names)
+    return max(c, 1.0) if math.isfinite(c) else 1.0
+
+
+def wald_statistic(res: FitResult, ext, rig: Rig) -> float:
+    """W = d^T P_c,hh^-1 d [-]: how far the tested parameters of the fit `res` lie from the
+    extension's null values d = theta_h - null, in their coloured-residual covariance (the
+    Cramer-Rao one where that is not available); ~ chi^2(k_h) if the extension is not there."""
+    null = ext.null(rig)
+    names = [t for t in ext.tested if t in res.sigma]
+    if not names:
+        return 0.0
+    cov = res.covariance_corrected or res.covariance
+    i = [cov.names.index(t) for t in names]
+    P = cov.matrix[np.ix_(i, i)]
+    d = np.array([res.params[t].value - null[t] for t in names])
+    sd = np.sqrt(np.maximum(np.diag(P), 1e-300))
+    w = float((d / sd) @ np.linalg.pinv(P / np.outer(sd, sd), rcond=1e-10) @ (d / sd))
+    return max(w, 0.0) if math.isfinite(w) else math.inf
 
 
 def _loglik(res: FitResult) -> float:
@@ -339,18 +383,19 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
     rep_base = analyse_fit(base, rig, alpha=REPORT_ALPHA) if base is not None else None
     nan_rms = {c: math.nan for c in CHANNELS}
 
-    def step_for(ext: str, new: FitResult, lr: float, k: int, rep_new: ResidualReport, note: str = "") -> Step:
+    def step_for(ext: str, new: FitResult, lr: float, k: int, rep_new: ResidualReport, note: str = "",
+                 c: float = 1.0) -> Step:
         n = _n_data(new)
         shift = {p: (new.params[p].value - current.params[p].value) / new.sigma[p]
                  for p in INERTIA if current is not None and p in new.sigma and new.sigma[p] > 0}
         tested = EXTENSIONS[ext].tested
         est = {t: (new.params[t].value, new.sigma.get(t, float("nan"))) for t in tested if t in new.params}
         before = current is not None
-        return Step(ext, lr, k, float(stats.chi2.sf(max(lr, 0.0), k)), 2 * k - lr, k * math.log(n) - lr,
+        return Step(ext, lr / c, k, float(stats.chi2.sf(max(lr / c, 0.0), k)), 2 * k - lr, k * math.log(n) - lr,
                     _loglik(current) if before else -math.inf, _loglik(new),
                     _rms(current) if before else nan_rms, _rms(new),
                     _white(analyse_fit(current, rig, alpha=REPORT_ALPHA)) if before else {c: False for c in CHANNELS},
-                    _white(rep_new), shift, est, note)
+                    _white(rep_new), shift, est, note, c)
 
     # gross unit errors first
     if any(n in UNIT_FACTORS for n in names):
@@ -403,11 +448,39 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
                 continue
             if not new.converged:
                 continue
-            tried.append((float(stats.chi2.sf(max(lr, 0.0), c.dof)), -lr, c, new))
+            tried.append((float(stats.chi2.sf(max(lr, 0.0), c.dof)), -lr, c, new, lr))
+        # the rivals are ranked by their likelihood ratios; the best is then tested at the level alpha
+        # with its ratio scaled for coloured residuals (module docstring, step 4)
         tried.sort(key=lambda x: (x[0], x[1]))
         if not tried or tried[0][0] >= alpha:
             break
-        p_lr, neg_lr, cand, new = tried[0]
+        _, _, cand, new, lr_raw = tried[0]
+        cf = colour_factor(new, EXTENSIONS[cand.name].tested)
+        if stats.chi2.sf(max(lr_raw / cf, 0.0), cand.dof) >= alpha:
+            notes.append(f"{cand.name} would be significant on white residuals (likelihood ratio {lr_raw:.1f}) "
+                         f"but the residuals are coloured (variance inflation {cf:.1f}): not accepted")
+            break
+        wald = wald_statistic(new, EXTENSIONS[cand.name](), rig)
+        if stats.chi2.sf(wald, cand.dof) >= alpha:
+            # the likelihood rose, but not by the hypothesis: its parameters stayed at their null values
+            # within their sigma. The refit found a better optimum of the current model (real swings
+            # whose valleys the start values miss); continue from there, the hypothesis not accepted
+            say(f"{cand.name}'s parameters stayed null (Wald {wald:.1f}): refitting {current.model} from there")
+            try:
+                better = fit(series, rig, model=current.model, params=_start_from(new, current.model, rig),
+                             options=options)
+            except StationError:
+                break
+            gain = _loglik(better) - _loglik(current)
+            if not better.converged or gain <= 0.5:
+                notes.append(f"{cand.name} raised the likelihood (ratio {lr_raw:.1f}) with its parameters at "
+                             f"their null values (Wald {wald:.2f} on {cand.dof} dof): not accepted")
+                break
+            notes.append(f"the refit with {cand.name} found a better optimum of {current.model} "
+                         f"({gain:.1f} nats), with {cand.name}'s parameters at their null values "
+                         f"(Wald {wald:.2f}): continued from it, {cand.name} not accepted")
+            current = better
+            continue
         # the accepted model with the extension's own statuses (nonlinear-kinematics: kappa fixed at 1)
         model = new.model
         final_ps = _start_from(new, model, rig)
@@ -419,7 +492,7 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
                                                                                    defaults[t].reason)
         accepted_fit = fit(series, rig, model=model, params=final_ps, options=options)
         rep_new = analyse_fit(accepted_fit, rig, alpha=REPORT_ALPHA)
-        steps.append(step_for(cand.name, new, -neg_lr, cand.dof, rep_new))
+        steps.append(step_for(cand.name, new, lr_raw, cand.dof, rep_new, c=cf))
         current = accepted_fit
     rep_final = analyse_fit(current, rig, alpha=REPORT_ALPHA)
     unexplained = []

@@ -1,12 +1,13 @@
 """The diagnosis for people (a text report) and for programs (the JSON contract of `station diagnose --json`).
 
-JSON (values SI; residual RMS per channel in the channel's unit, rad/s or m/s^2)::
+JSON (values SI; residual RMS per channel in the channel's unit, rad/s or m/s^2; a step's "statistic"
+is the likelihood ratio divided by its "colour_factor", 1 for white residuals: station.diagnosis.engine)::
 
     {"base_model", "final_model" ("linear+arm-dynamics+..."), "accepted": [names in order],
      "alpha", "steps": [{"accepted", "statistic", "dof", "p_value", "delta_aic", "delta_bic",
        "log_likelihood_before", "log_likelihood_after", "residual_rms_before", "residual_rms_after",
        "white_before", "white_after", "shift_sigma": {NAME: value}, "estimates": {NAME: {"value",
-       "sigma"}}, "note"}],
+       "sigma"}}, "note", "colour_factor"}],
      "candidates": [{"name", "statistic", "dof", "p_value"}], "unexplained": [{"channel", "what",
      "frequency", "location", "text"}], "notes": [...], "fit": <the fit JSON of the final model>}
 """
@@ -38,7 +39,7 @@ def diagnosis_to_json(d: Diagnosis, fit_json: dict[str, Any]) -> dict[str, Any]:
             "white_before": dict(s.white_before), "white_after": dict(s.white_after),
             "shift_sigma": {n: _num(v) for n, v in s.shift_sigma.items()},
             "estimates": {n: {"value": _num(v), "sigma": _num(sg)} for n, (v, sg) in s.estimates.items()},
-            "note": s.note,
+            "note": s.note, "colour_factor": _num(s.colour_factor),
         } for s in d.steps],
         "candidates": [{"name": c.name, "statistic": _num(c.statistic), "dof": c.dof, "p_value": _num(c.p_value)}
                        for c in d.candidates],
@@ -76,7 +77,8 @@ def diagnosis_text(d: Diagnosis, rig: Rig) -> str:
         lines.append("")
     for k, s in enumerate(d.steps, 1):
         lines.append(f"step {k}: accepted {s.accepted}" + (f" ({s.note})" if s.note else ""))
-        lines.append(f"  likelihood ratio {s.statistic:.1f} on {s.dof} dof, p {s.p_value:.2g}; "
+        scaled = f" (scaled down {s.colour_factor:.2g}x: coloured residuals)" if s.colour_factor > 1.05 else ""
+        lines.append(f"  likelihood ratio {s.statistic:.1f} on {s.dof} dof{scaled}, p {s.p_value:.2g}; "
                      f"AIC {s.delta_aic:+.1f}, BIC {s.delta_bic:+.1f}")
         lines.append(f"  residual RMS / resolution before: {_ratio_row(s.residual_rms_before, rig)}")
         lines.append(f"                            after:  {_ratio_row(s.residual_rms_after, rig)}")

@@ -65,7 +65,7 @@ def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndar
         correlation=LabelledMatrix(names, corr), history=hist, t=prob.t.copy(),
         y_meas=prob.y.copy(), y_model=np.where(prob.mask, y0, np.nan), residuals=resid,
         noise_std=noise, residual_rms=rms, identifiability=ident,
-        warnings=render(ident, sol.converged, sol.reason))
+        warnings=render(ident, sol.converged, sol.reason), covariance_corrected=LabelledMatrix(names, sub_c))
 
 
 def _undetermined(sol: Solution, ps: ParameterSet, names: tuple[str, ...],

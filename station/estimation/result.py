@@ -48,6 +48,8 @@ class FitResult:
         data determine instead, with their bounds, weak linearisation); sigma, covariance and
         correlation are the data's linearised bounds whether or not directions were held
     warnings : the plain-language lines shown to a user, rendered from the typed findings
+    covariance_corrected : the coloured-residual covariance (Morelli & Klein) whose diagonal gives
+        sigma_corrected, labelled like covariance; None where not computed
     """
 
     model: str
@@ -68,6 +70,7 @@ class FitResult:
     residual_rms: dict[str, float]
     identifiability: Identifiability = field(default_factory=Identifiability)
     warnings: list[str] = field(default_factory=list)
+    covariance_corrected: LabelledMatrix | None = None
 
     @property
     def channels(self) -> tuple[str, ...]:

@@ -16,6 +16,8 @@ A rig file is TOML, version 1::
     resolution = [...]             # p q r [rad/s], ax ay az [m/s^2]; optional
 
 Every key is checked; unknown keys and tables are errors so that a typo cannot pass silently.
+`load_rig` (and the reader of a recording's rig.toml) also keeps every value within the plausible
+ranges of station.rig.PLAUSIBLE (`check_plausible`); `parse_rig` alone checks signs and finiteness.
 The built-in rigs (presets) are station/presets/<name>.toml (station.io.presets).
 """
 from __future__ import annotations
@@ -28,7 +30,7 @@ from typing import Any, Callable
 from ..errors import RigFileError
 from .files import open_input
 from ..rig import (DEFAULT_FILTER_DELAY, DEFAULT_ORIENTATION_DEG, DEFAULT_RESOLUTION, ORIENTATION_RANGE_DEG,
-                   Rig)
+                   PLAUSIBLE, Rig)
 
 FORMAT_VERSION = 1
 
@@ -124,7 +126,9 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "body": ("mass",),
     "imu": ("position", "orientation", "filter_delay", "resolution"),
 }
-_TOP_KEYS = ("version", *_TABLES)
+_UNCERTAIN_KEYS = ("pendulum_length", "half_separation", "mass", "arm_mass", "arm_cg", "arm_inertia",
+                   "filter_delay", "imu")
+_TOP_KEYS = ("version", *_TABLES, "uncertainty")
 _RESOLUTION_LABELS = ("p", "q", "r", "ax", "ay", "az")
 _RESOLUTION_UNITS = ("rad/s",) * 3 + ("m/s^2",) * 3
 
@@ -145,7 +149,7 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
         if key not in _TOP_KEYS:
             found = f"table [{key}]" if isinstance(value, dict) else f"key {key}"
             raise c.fail(f"unknown {found} (expected one of: version, "
-                         f"{', '.join('[' + t + ']' for t in _TABLES)})")
+                         f"{', '.join('[' + t + ']' for t in (*_TABLES, 'uncertainty'))})")
     if "version" in doc:
         version = doc["version"]
         if not _is_number(version) or version != FORMAT_VERSION:
@@ -153,6 +157,7 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
     rig_t = c.table(doc, "rig", _TABLES["rig"])
     body_t = c.table(doc, "body", _TABLES["body"])
     imu_t = c.table(doc, "imu", _TABLES["imu"])
+    uncertainty = _uncertainty(c, doc)
     return Rig(
         pendulum_length=c.number(rig_t, "rig", "pendulum_length", "m", "the arm length R_o", _POSITIVE),
         half_separation=c.number(rig_t, "rig", "half_separation", "m",
@@ -174,13 +179,125 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
                               _NON_NEGATIVE, default=DEFAULT_FILTER_DELAY),
         resolution=c.vector(imu_t, "imu", "resolution", _RESOLUTION_UNITS, "the channel resolutions",
                             _POSITIVE, _RESOLUTION_LABELS, default=DEFAULT_RESOLUTION),
+        uncertainty=uncertainty,
         source=source,
         text=text,
     )
 
 
+def _uncertainty(c: _Checker, doc: dict) -> tuple[tuple[str, float], ...]:
+    """The optional [uncertainty] table: a 1-sigma value (>= 0) for measured keys, same names and
+    units as where they are given; `imu.position` is an array of three. Zero or absent: exact."""
+    if "uncertainty" not in doc:
+        return ()
+    t = c.table(doc, "uncertainty", _UNCERTAIN_KEYS)
+    given = {k: _UNIT[k] for k in _UNCERTAIN_KEYS if k in t and k != "imu"}
+    out: dict[str, float] = {}
+    for key, unit in given.items():
+        out[key] = c.number(t, "uncertainty", key, unit, f"the 1-sigma uncertainty of {key}", _NON_NEGATIVE)
+    if "imu" in t:
+        imu = t["imu"]
+        if not isinstance(imu, dict):
+            raise c.fail(f"[uncertainty] imu must be a table (imu.position = [x, y, z]), found {_show(imu)}")
+        for key in imu:
+            if key != "position":
+                raise c.fail(f"unknown key [uncertainty] imu.{key} (expected: imu.position)")
+        pos = c.vector({"imu.position": imu["position"]} if "position" in imu else {}, "uncertainty",
+                       "imu.position", ("m",) * 3,
+                       "the 1-sigma uncertainty of the IMU position", _NON_NEGATIVE, ("x", "y", "z"))
+        for axis, v in zip("xyz", pos):
+            out[f"imu.position.{axis}"] = v
+    return tuple((k, v) for k, v in out.items() if v > 0.0)
+
+
+_UNIT = {"pendulum_length": "m", "half_separation": "m", "mass": "kg", "arm_mass": "kg", "arm_cg": "m",
+         "arm_inertia": "kg m^2", "filter_delay": "s"}
+
+
+_PLAUSIBLE_KEYS: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
+    # Rig attribute, file key, unit, PLAUSIBLE entry per element
+    ("pendulum_length", "[rig] pendulum_length", "m", ("pendulum_length",)),
+    ("half_separation", "[rig] half_separation", "m", ("half_separation",)),
+    ("arm_mass", "[rig] arm_mass", "kg", ("arm_mass",)),
+    ("arm_cg", "[rig] arm_cg", "m", ("arm_cg",)),
+    ("arm_inertia", "[rig] arm_inertia", "kg m^2", ("arm_inertia",)),
+    ("mass", "[body] mass", "kg", ("mass",)),
+    ("imu_position", "[imu] position", "m", ("imu_position",) * 3),
+    ("filter_delay", "[imu] filter_delay", "s", ("filter_delay",)),
+    ("resolution", "[imu] resolution", "", ("resolution_gyro",) * 3 + ("resolution_accel",) * 3),
+)
+
+
+ARM_MASS_RATIO = 10.0
+"""Each arm may weigh at most this many times the suspended mass."""
+
+
+def check_plausible(rig: Rig, source: str | None = None) -> Rig:
+    """rig itself if every value lies in its plausible range (station.rig.PLAUSIBLE), else a
+    one-line RigFileError naming the key, the range and the value found.
+
+    parse_rig checks signs and finiteness only; this keeps the values a file may carry within what
+    a pendulum rig can be, so that no rig reaches the physics and overflows or degenerates there.
+    source : the name for messages (default: rig.source)
+    """
+    where = source or rig.source or "<rig>"
+    for attr, key, unit, ranges in _PLAUSIBLE_KEYS:
+        value = getattr(rig, attr)
+        if value is None:
+            continue
+        values = value if isinstance(value, tuple) else (value,)
+        for i, (v, name) in enumerate(zip(values, ranges)):
+            lo, hi = PLAUSIBLE[name]
+            if lo <= v <= hi:
+                continue
+            label = key
+            u = unit
+            if len(values) > 1:
+                labels = _RESOLUTION_LABELS if attr == "resolution" else ("x", "y", "z")
+                label = f"{key}[{i}] ({labels[i]})"
+                u = unit or _RESOLUTION_UNITS[i]
+            raise RigFileError(f"{where}: {label} must be within [{lo:g}, {hi:g}] {u} for a plausible "
+                               f"rig (docs/rig-file.md), found {_show(float(v))}")
+    if rig.arm_mass is not None and rig.arm_mass > ARM_MASS_RATIO * rig.mass:
+        raise RigFileError(f"{where}: [rig] arm_mass must be at most {ARM_MASS_RATIO:g} times [body] mass "
+                           f"({ARM_MASS_RATIO * rig.mass:g} kg): arms that outweigh the body that much leave "
+                           f"nothing of it to measure, found {_show(rig.arm_mass)}")
+    for key, sigma in rig.uncertainty:
+        _check_uncertainty(rig, where, key, sigma)
+    if rig.arm_cg is not None and rig.arm_cg > rig.pendulum_length:
+        raise RigFileError(f"{where}: [rig] arm_cg must be at most [rig] pendulum_length "
+                           f"({rig.pendulum_length:g} m): the c.g. of an arm lies on it, found {_show(rig.arm_cg)}")
+    return rig
+
+
+UNCERTAINTY_FRACTION = 0.2
+"""A stated 1-sigma may be at most this fraction of its value (R_o, d, m, the arms' values): the error
+budget moves each input by +-1 sigma, which must leave a rig."""
+UNCERTAINTY_ABSOLUTE = {"filter_delay": 0.05, "imu.position.x": 0.5, "imu.position.y": 0.5,
+                        "imu.position.z": 0.5}
+"""Largest stated 1-sigma of the inputs whose value may be zero [s, m]."""
+
+
+def _check_uncertainty(rig: Rig, where: str, key: str, sigma: float) -> None:
+    name = f"[uncertainty] {key}"
+    if key in UNCERTAINTY_ABSOLUTE:
+        limit = UNCERTAINTY_ABSOLUTE[key]
+        if sigma > limit:
+            raise RigFileError(f"{where}: {name} must be at most {limit:g} {_UNIT.get(key, 'm')}, found "
+                               f"{_show(sigma)}")
+        return
+    value = getattr(rig, key)
+    if value is None:
+        raise RigFileError(f"{where}: {name} is given but [rig] {key} is not: state the value with its "
+                           "uncertainty")
+    if sigma > UNCERTAINTY_FRACTION * value:
+        raise RigFileError(f"{where}: {name} must be at most {UNCERTAINTY_FRACTION:g} times the value "
+                           f"({UNCERTAINTY_FRACTION * value:g} {_UNIT[key]}), found {_show(sigma)}")
+
+
 def load_rig(path: str | Path) -> Rig:
-    """A Rig read from a rig file; RigFileError if the file is missing, unreadable or invalid."""
+    """A Rig read from a rig file; RigFileError if the file is missing, unreadable, invalid, or holds
+    a value outside its plausible range (check_plausible)."""
     source = str(path)
     with open_input(path, RigFileError, "rig file", "a rig file (.toml)") as f:
         data = f.read()
@@ -188,7 +305,7 @@ def load_rig(path: str | Path) -> Rig:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise RigFileError(f"{source}: not valid TOML: not UTF-8 text (byte {e.start})") from None
-    return parse_rig(text, source)
+    return check_plausible(parse_rig(text, source))
 
 
 def _toml_float(value: float) -> str:
@@ -228,4 +345,14 @@ def dump_rig(rig: Rig) -> str:
         f"resolution = {_toml_array(rig.resolution)}  # p q r [rad/s], ax ay az [m/s^2]",
         "",
     ]
+    if rig.uncertainty:
+        unc = dict(rig.uncertainty)
+        lines.append("[uncertainty]  # 1-sigma of the measured values, same units")
+        for key, value in unc.items():
+            if not key.startswith("imu.position."):
+                lines.append(f"{key} = {_toml_float(value)}")
+        if any(k.startswith("imu.position.") for k in unc):
+            pos = tuple(unc.get(f"imu.position.{a}", 0.0) for a in "xyz")
+            lines.append(f"imu.position = {_toml_array(pos)}")
+        lines.append("")
     return "\n".join(lines)
