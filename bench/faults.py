@@ -402,8 +402,10 @@ def _play_then_stop(case: str, chunks: list[bytes], n: int, out: Path, driver: s
         code = run.wait(120)
     recorded, fitted, counts = _recorded_and_fitted(out, run)
     extra = {k: v for k, v in counts.items() if k not in ("bad", "samples", "duplicates") and v}
-    return Row.of(case, run, code, sent=n, recorded=recorded, fitted=fitted,
-                  note=", ".join(f"{k} {v}" for k, v in extra.items()))
+    note = ", ".join(f"{k} {v}" for k, v in extra.items())
+    if "abandoned" in run.text:   # the SIGTERM came while the last swing's fit ran: said so, not lost
+        note += "; last fit abandoned at the stop (said so)"
+    return Row.of(case, run, code, sent=n, recorded=recorded, fitted=fitted, note=note)
 
 
 def clock(tmp: Path) -> list[Row]:
