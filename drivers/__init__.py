@@ -7,10 +7,15 @@
     serial_port.py  open_port, Reader (a thread feeding a decoder), make_decoder
 
 Importing this package registers sim:// with pyserial (`serial.serial_for_url("sim://beaver")`).
+The same modules are importable as `station.drivers` (station/drivers/__init__.py), the name that
+cannot clash with another distribution's top-level `drivers`.
 """
 from __future__ import annotations
 
 import serial
+
+STATION_DRIVERS = True
+"""Marks this package as the station's drivers (station.drivers checks it: `drivers` is a common name)."""
 
 if "drivers" not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append("drivers")

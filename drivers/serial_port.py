@@ -34,12 +34,35 @@ def open_port(url_or_device: str, baud: int = 115200, timeout: float = 0.1) -> s
 
     baud : line speed [bit/s]
     timeout : longest a read waits for data [s]
-    Raises PortError "cannot open <port>: <reason>".
+    Raises PortError "cannot open <port>: <reason>; ports found: ..." (a device path: the ports
+    serial.tools.list_ports lists, so a wrong name shows the right one).
     """
     try:
         return serial.serial_for_url(url_or_device, baudrate=baud, timeout=timeout)
     except (serial.SerialException, OSError, ValueError) as e:
-        raise PortError(f"cannot open {url_or_device}: {_reason(e)}") from e
+        ports = "" if "://" in url_or_device else f"; {ports_text()}"
+        raise PortError(f"cannot open {url_or_device}: {_reason(e)}{ports}") from e
+
+
+def available_ports() -> list[str]:
+    """The serial ports the system lists (serial.tools.list_ports: device and description), sorted."""
+    try:
+        from serial.tools import list_ports
+        found = list_ports.comports()
+    except Exception:  # noqa: BLE001 - a listing that fails must not hide the open error it explains
+        return []
+    out = []
+    for p in sorted(found, key=lambda p: p.device):
+        desc = p.description if p.description and p.description not in ("n/a", p.device) else ""
+        out.append(f"{p.device} ({desc})" if desc else p.device)
+    return out
+
+
+def ports_text() -> str:
+    """One line: "ports found: /dev/ttyUSB0 (CP2102 ...), ..." or "no serial ports found", then the sim:// hint."""
+    ports = available_ports()
+    found = f"ports found: {', '.join(ports)}" if ports else "no serial ports found"
+    return f"{found}; sim://beaver is a simulated device"
 
 
 def make_decoder(kind: str, filter_delay: float):

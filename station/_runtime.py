@@ -6,7 +6,9 @@ took 46 ms instead of 1 ms on this project's 2-core machine, and far worse with 
 busy. So the station limits BLAS to STATION_BLAS_THREADS threads (default 1) through threadpoolctl,
 process-wide, when it is imported.
 
-Kernel cache. A directory keyed by the compiled sources' content.
+Kernel cache. A directory keyed by the compiled sources' content. A cache that cannot be written
+(disk full, a file-size limit, a read-only directory) costs a compile in the next process, never the
+fit: numba raises the write's OSError out of the compile, so `tolerate_cache_faults` drops it.
 
 numba's own cache is keyed per source file and does not see a change in another file whose
 function a kernel calls (a kernel compiled against an old `station.model.forcing` would stay), and
@@ -82,3 +84,24 @@ def configure() -> str | None:
                 sys.modules["numba"].config.CACHE_DIR = str(d)
             return str(d)
     return None
+
+
+def tolerate_cache_faults() -> None:
+    """Make numba's kernel-cache writes best-effort: a failed write (ENOSPC, EFBIG, EROFS, ...) leaves
+    the compiled kernel in memory and no file (numba writes each file to a temporary name and renames
+    it, so nothing half-written is ever read), instead of failing the compile and with it the fit.
+    Seen without it: a recorder under a 200 kB file-size limit on a cold cache could not simulate its
+    device ("[Errno 27] File too large") and its fit process died."""
+    from numba.core import caching
+    original = caching.Cache.save_overload
+    if getattr(original, "station_tolerant", False):
+        return
+
+    def save_overload(self, sig, data):
+        try:
+            original(self, sig, data)
+        except OSError:
+            pass   # the kernel is compiled and in use; only its copy on disk is missing
+
+    save_overload.station_tolerant = True
+    caching.Cache.save_overload = save_overload

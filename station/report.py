@@ -146,6 +146,9 @@ def fit_table(result: FitResult, rig: Rig, truth: dict[str, float] | None = None
     lines.append(status_line(result))
     for w in result.warnings:
         lines.append(f"warning: {w}")
+    note = truth_note(result, truth) if truth else None
+    if note:
+        lines.append(note)
     return "\n".join(lines)
 
 
@@ -171,3 +174,90 @@ def fit_markdown(result: FitResult, rig: Rig, title: str) -> str:
     if result.warnings:
         lines += ["", "**Warnings**", ""] + [f"- {w}" for w in result.warnings]
     return "\n".join(lines) + "\n"
+
+
+# --- the fit report (lmfit fit_report style): statistics, correlations, whiteness, provenance ---------
+# The numbers are computed at the edge (station.io.results.report_json, which may run the residual
+# diagnosis); here they are only rendered, from that JSON-shaped dict.
+
+def correlation_lines(corr: dict, width: int = 7) -> list[str]:
+    """The full correlation matrix {"names", "matrix"} of the free parameters, lower triangle."""
+    names = corr.get("names") or []
+    if not names:
+        return []
+    lines = ["correlation matrix (free parameters, lower triangle):",
+             f"    {'':12s} " + " ".join(f"{n[:width]:>{width}s}" for n in names)]
+    for i, a in enumerate(names):
+        cells = [f"{'nan':>{width}s}" if (x := corr["matrix"][i][j]) is None else f"{x:+{width}.3f}"
+                 for j in range(i + 1)]
+        lines.append(f"    {a:12s} " + " ".join(cells))
+    return lines
+
+
+def _g(x: float | None, spec: str = ".6g") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def report_lines(report: dict, model: str) -> list[str]:
+    """The lines a fit report adds to fit_table, from station.io.results.report_json: fit
+    statistics, provenance, weak parameters, residual whiteness per channel, the reference point and
+    axes, then the full correlation matrix."""
+    st = report["statistics"]
+    k = st["n_free"] + st["n_noise_variances"]
+    out = ["[[Fit statistics]]",
+           f"    samples (N)           {st['n_samples']}",
+           f"    observations          {st['n_observations']} (channel values)",
+           f"    free parameters       {st['n_free']} (+ {st['n_noise_variances']} noise variances estimated)",
+           f"    -log L                {_g(st['neg_log_likelihood'])} [nats]",
+           f"    AIC                   {_g(st['aic'])} (k = {k})",
+           f"    BIC                   {_g(st['bic'])}"]
+    prov = report.get("provenance")
+    if prov is not None:
+        window = ("-" if prov["t_from"] is None else f"{prov['t_from']:.3f} - {prov['t_to']:.3f} s") \
+            + f" ({prov['window']})"
+        out += ["[[Provenance]]",
+                f"    file                  {prov['file']}",
+                f"    window                {window}",
+                f"    rig file              {prov['rig_file']} (sha256 {prov['rig_sha256']})",
+                f"    software              station {prov['software_version']}",
+                f"    model                 {model}"]
+    weak = report["weak_parameters"]
+    out.append(f"[[Weak parameters]] (rule: {weak['rule']})")
+    out += ([f"    {n:12s} sigma {100 * r:.0f} % of |value|" if r is not None else
+             f"    {n:12s} value 0 with sigma > 0" for n, r in weak["parameters"].items()] or ["    none"])
+    if report["whiteness"]:
+        out.append("[[Residual whiteness]] (Ljung-Box test; band: the 95 % band 1.96/sqrt(N) of rho(k) "
+                   "for white noise)")
+        for c, w in report["whiteness"].items():
+            verdict = "white" if w["white"] else "NOT white"
+            out.append(f"    {c:3s} Q {w['ljung_box_q']:9.4g}  dof {w['dof']:3d}  p {w['p_value']:8.2g}  "
+                       f"lags outside the band {100 * w['fraction_outside_band']:5.1f} %  {verdict} "
+                       f"(alpha {w['alpha']:g})")
+    out.append(report["reference"]["text"])
+    out += correlation_lines(report["correlation"])
+    return out
+
+
+def fit_report_markdown(table: str, extra: list[str], title: str) -> str:
+    """The report file of `station fit --report`: the fit table and the report lines, as markdown."""
+    return f"# {title}\n\n```\n{table}\n\n" + "\n".join(extra) + "\n```\n"
+
+
+def truth_note(result: FitResult, truth: dict[str, float]) -> str | None:
+    """A word on the largest |err/sigma| against a known truth: how often a value that large among
+    this many compared parameters happens with honest sigmas (two-sided Gaussian), or None."""
+    zs = {}
+    for p in result.params:
+        s = result.sigma.get(p.name)
+        if p.name in truth and p.status == FREE and s:
+            zs[p.name] = (p.value - truth[p.name]) / s
+    if not zs:
+        return None
+    name = max(zs, key=lambda n: abs(zs[n]))
+    z = abs(zs[name])
+    if z < 2.0:
+        return None
+    p_one = math.erfc(z / math.sqrt(2.0))
+    p_any = 1.0 - (1.0 - p_one) ** len(zs)
+    return (f"note: {name} is {zs[name]:+.2f} sigma from the truth; with honest sigmas one of the {len(zs)} "
+            f"compared parameters lies that far in {100 * p_any:.0f} % of swings (--seed changes the noise)")

@@ -1,8 +1,11 @@
 """Shared fixtures: the Beaver rig and truth, simulated swings (cached per session), the real data."""
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,3 +49,19 @@ def realdata() -> Path:
         pytest.skip(f"real data not found at {path}: put shared/realdata/crazyflie-bifilar beside the "
                     f"repository, or set {REALDATA_ENV} to that directory")
     return path
+
+
+@contextlib.contextmanager
+def station_recorder(url: str, out: Path, *extra: str):
+    """`station record --port URL --out OUT --rerun off EXTRA...` in a subprocess (stdout and stderr
+    piped); killed at the end if the test left it running."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "station.cli", "record", "--port", url, "--out", str(out), "--rerun", "off", *extra],
+        cwd=Path(__file__).resolve().parents[1], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

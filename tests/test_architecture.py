@@ -29,19 +29,21 @@ ALLOWED: dict[str, set[str]] = {
     "station.estimation": VALUES | {"station.model", "station.swings"},
     "station.report": VALUES | {"station.estimation"},
     "station.diagnosis": VALUES | {"station.model", "station.estimation", "station.simulation"},
+    "station.aircraft": VALUES | {"station.estimation", "station.model", "station.swings"},
     "station.io": VALUES | {"station.model", "station.simulation", "station.estimation", "station.swings",
-                            "station.diagnosis", "station.io"},
+                            "station.diagnosis", "station.io", "station.aircraft"},
     "station.viz": VALUES | {"station.io", "station.report", "station.estimation", "station.diagnosis"},
     "station.live": VALUES | {"station.io", "station.viz", "station.report", "station.estimation",
                               "station.swings", "station.simulation", "station.diagnosis", "drivers"},
     "station.cli": VALUES | {"station.io", "station.viz", "station.report", "station.estimation",
                              "station.swings", "station.simulation", "station.live", "station.model",
-                             "station.diagnosis", "drivers"},
+                             "station.diagnosis", "station.aircraft", "drivers"},
     "drivers": set(),
+    "station.drivers": {"drivers"},   # the drivers/ folder re-exported under an unambiguous name
     "infrastructure": set(),   # station._runtime: numba's kernel cache (reads the sources' bytes), BLAS threads
 }
 CORE = ("values", "station.swings", "station.model", "station.simulation", "station.estimation",
-        "station.report", "station.diagnosis")
+        "station.report", "station.diagnosis", "station.aircraft")
 # libraries that do file, device, terminal or viewer I/O: the edges' business
 IO_LIBRARIES = {"mcap", "rerun", "serial", "click", "tomllib", "pymavlink", "socket", "subprocess",
                 "shutil", "tempfile", "sys", "pathlib"}

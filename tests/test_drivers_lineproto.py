@@ -363,7 +363,9 @@ def test_reader_stop_joins_cleanly_while_no_data_comes():
 
 
 def test_open_port_says_which_port_and_why():
-    with pytest.raises(PortError, match=r"^cannot open /dev/ttyNOSUCH0: No such file or directory$"):
+    # the reason, then the ports there are (whatever this machine has) and the simulated device
+    with pytest.raises(PortError, match=r"^cannot open /dev/ttyNOSUCH0: No such file or directory; "
+                                        r"(ports found: \S.*|no serial ports found); sim://beaver is a simulated device"):
         open_port("/dev/ttyNOSUCH0")
 
 

@@ -85,8 +85,10 @@ def test_real_data_fits_as_before(axis, run):
     assert_fit_equals(tr.yaw_fit(series, rig, axis), FITS[f"real-{axis}-{run}"], f"{axis} run {run}")
 
 
-ADDED = ("identifiability", "model_mismatch", "budget")
-"""Keys `fit --json` gained after the golden file was written (additions, not changes)."""
+ADDED = ("identifiability", "model_mismatch", "budget",
+         "statistics", "correlation", "whiteness", "weak_parameters", "reference", "provenance")
+"""Keys `fit --json` gained after the golden file was written (additions, not changes); the last six
+are the fit report's (station.io.results.report_json, docs/fit-report.md)."""
 ADDED_PER_PARAMETER = ("sigma_total", "budget")
 """Keys every parameter of `fit --json` gained (the error budget)."""
 

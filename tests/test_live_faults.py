@@ -3,7 +3,6 @@ mid-swing, the recorder killed with SIGKILL, and SIGTERM. The expected samples a
 the simulated device's seed (sim://) or are the lines we played (pty)."""
 from __future__ import annotations
 
-import contextlib
 
 import signal
 import subprocess
@@ -26,6 +25,7 @@ from station.live.session import EXIT_DEVICE_GONE, STOP_DEVICE, STOP_SECONDS, ru
 from station.io.recording import read_recording
 from station.io.presets import load_preset
 from station.io.presets import simulate_preset
+from conftest import station_recorder
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,18 +114,7 @@ def test_run_live_reports_the_vanished_device_in_its_summary(tmp_path):
     assert [e["status"] for e in summary.swings] == ["discarded"]   # 3 s: shorter than a swing
 
 
-@contextlib.contextmanager
-def _recorder(url: str, out: Path):
-    """`station record` in a subprocess; killed at the end if the test left it running."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "station.cli", "record", "--port", url, "--out", str(out), "--rerun", "off"],
-        cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+_recorder = station_recorder
 
 
 def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 30.0):

@@ -3,7 +3,6 @@ within seconds even while a long fit runs (the fit is abandoned and said so, the
 `station fit` and `station replay` refuse a FIFO in one line instead of hanging."""
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import subprocess
@@ -20,6 +19,7 @@ from station.errors import RecordingError
 from station.io.presets import simulate_preset
 from station.io import results as results_io
 from station.io.recording import read_recording
+from conftest import station_recorder
 
 ROOT = Path(__file__).resolve().parents[1]
 EXIT_MARGIN = 5.0   # [s] the acceptance is 2 s; tests run under load, the bench reports the real figure
@@ -31,17 +31,7 @@ def device_samples(url: str):
     return LineDecoder(rig.filter_delay).feed(build_device(opts, rig, series).stream)
 
 
-@contextlib.contextmanager
-def _recorder(url: str, out: Path, *extra: str):
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "station.cli", "record", "--port", url, "--out", str(out), "--rerun", "off", *extra],
-        cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+_recorder = station_recorder
 
 
 def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 60.0,

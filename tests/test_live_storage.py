@@ -190,3 +190,31 @@ def test_out_under_a_regular_file_is_one_line(tmp_path, capsys):
     [error] = _error_lines(err)
     assert str(blocker) in error and "not a directory" in error.lower()
     assert blocker.read_text() == "not a directory\n"
+
+
+def test_a_kernel_cache_that_cannot_be_written_never_fails_a_compile(tmp_path):
+    """A cold kernel cache under a file-size limit (or a full disk): numba's write of the compiled
+    kernel fails with EFBIG; the kernel must still run (station.model makes cache writes best-effort).
+    The control run without station.model shows the write does fail there."""
+    src = tmp_path / "kernel_mod.py"
+    src.write_text("import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    body = ("import resource, sys\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (16, 16))\n"
+            "{setup}\n"
+            "sys.path.insert(0, {d!r})\n"
+            "import kernel_mod\n"
+            "try:\n"
+            "    print('value', kernel_mod.twice(21.0))\n"
+            "except OSError as e:\n"
+            "    print('OSError', e.errno)\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    runs = {}
+    for name, setup in (("station", "import station.model"), ("bare", "import numba")):
+        proc = subprocess.run([sys.executable, "-c", body.format(setup=setup, d=str(tmp_path))], cwd=ROOT,
+                              env=env, capture_output=True, text=True, timeout=300)
+        runs[name] = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-300:]
+        for cache in (tmp_path / "cache").rglob("*"):   # each run starts cold
+            if cache.is_file():
+                cache.unlink()
+    assert runs["station"] == "value 42.0", runs
+    assert runs["bare"].startswith("OSError"), runs   # errno 27 (EFBIG): the fault is real

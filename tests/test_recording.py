@@ -88,7 +88,7 @@ def test_round_trip_every_sample_metadata_and_rig(tmp_path, rig):
     assert rec.rig.text == rig.text
     assert rec.rig.source == f"{path}:rig.toml"
     info = rec.metadata["station.recording"]
-    assert info["format_version"] == "1"
+    assert info["format_version"] == "2"   # format 1 (nulls, log_time from 0) still reads: test_foxglove.py
     assert info["software_version"] == station.__version__
     assert info["filter_delay_removed"] == "true"
     assert info["created"].endswith("+00:00")
@@ -122,7 +122,8 @@ def test_rig_built_in_code_is_attached_as_dump(tmp_path):
 
 
 def test_message_layout_and_times(tmp_path, rig):
-    """log_time = physical time [ns] clamped at 0, publish_time = acquisition time [ns], exact t in JSON."""
+    """log_time = publish_time = the recording's wall-clock origin + physical time [ns], no clamping;
+    exact t in JSON; an absent channel or seq left out (format 2; format 1 in test_foxglove.py)."""
     from mcap.reader import make_reader
     path = tmp_path / "a.mcap"
     with RecordingWriter(path, rig) as w:
@@ -137,12 +138,13 @@ def test_message_layout_and_times(tmp_path, rig):
         assert (schema.name, schema.encoding) == ("station.ImuSample", "jsonschema")
         messages = [m for _, _, m in reader.iter_messages()]
         attachments = list(reader.iter_attachments())
-    assert [m.log_time for m in messages] == [0, round(0.1 / 3 * 1e9)]
-    assert [m.publish_time for m in messages] == [0, round((0.1 / 3 + 0.05) * 1e9)]
+    origin = int(read_recording(path).metadata["station.recording"]["log_time_origin_ns"])
+    assert [m.log_time for m in messages] == [origin - round(0.05 * 1e9), origin + round(0.1 / 3 * 1e9)]
+    assert [m.publish_time for m in messages] == [m.log_time for m in messages]
+    assert attachments[0].log_time == origin
     first, second = (json.loads(m.data) for m in messages)
-    assert first == {"t": -0.05, "t_acq": 0.0, "seq": 7, "p": 0.1, "q": None, "r": 0.0,
-                     "ax": 1.0, "ay": 2.0, "az": 3.0}
-    assert second["t"] == 0.1 / 3 and second["seq"] is None
+    assert first == {"t": -0.05, "t_acq": 0.0, "seq": 7, "p": 0.1, "r": 0.0, "ax": 1.0, "ay": 2.0, "az": 3.0}
+    assert second["t"] == 0.1 / 3 and "seq" not in second
     assert [(a.name, a.media_type) for a in attachments] == [("rig.toml", "application/toml")]
     assert attachments[0].data.decode() == rig.text
 

@@ -3,10 +3,12 @@
     main.py      the command group, the entry point `main`, exit codes
     commands.py  simulate, import, fit, demo
     live.py      record, replay, list, recover
+    inertia.py   inertia (the aircraft's c.g. and tensor), fit --joint
+    report_cmd.py  report (the campaign's self-contained HTML page)
 """
 from __future__ import annotations
 
-from . import commands, live  # noqa: F401 - register the commands on the group
+from . import commands, inertia, live, report_cmd  # noqa: F401 - register the commands on the group
 from .main import cli, main
 
 __all__ = ["cli", "main"]

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from ..errors import StationError
+from .live import _rerun_options
 from .main import RECORDINGS, cli
 
 
@@ -120,7 +121,10 @@ def simulate(rig_path, truth_path, preset, seconds, seed, physics, effects, push
               help="channel from another column/unit, e.g. t=Time:ms, q=yGyro:deg/s (repeatable)")
 @click.option("-o", "--out", type=click.Path(dir_okay=False), help="MCAP file (default recordings/<name>.mcap)")
 @click.option("--partial", is_flag=True, help="drop the lines that cannot be read (a stray quote), saying which")
-def import_(csv_path, rig_path, maps, out, partial) -> None:
+@click.option("--load-condition", default="", help="label of the aircraft's load condition (as station record)")
+@click.option("--pitch-attitude", type=float, default=None, help="pitch attitude on the rig [deg]")
+@click.option("--yaw-attitude", type=float, default=None, help="yaw attitude on the rig [deg]")
+def import_(csv_path, rig_path, maps, out, partial, load_condition, pitch_attitude, yaw_attitude) -> None:
     """Import a CSV log (t,p,q,r,ax,ay,az; t = acquisition time) into an MCAP recording."""
     from ..io.importers import import_csv, parse_map
     from ..io.recording import RecordingWriter
@@ -136,7 +140,10 @@ def import_(csv_path, rig_path, maps, out, partial) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists():
         raise StationError(f"{out}: exists already (recordings are never overwritten; choose -o)")
-    with RecordingWriter(out, rig, {"driver": "csv-import", "source": str(csv_path)}) as w:
+    attitude = {"load_condition": load_condition,
+                "pitch_attitude_deg": "" if pitch_attitude is None else repr(float(pitch_attitude)),
+                "yaw_attitude_deg": "" if yaw_attitude is None else repr(float(yaw_attitude))}
+    with RecordingWriter(out, rig, {"driver": "csv-import", "source": str(csv_path), **attitude}) as w:
         w.write_series(series)
     click.echo(f"wrote {out}: {len(series)} samples, {series.t[-1] - series.t[0]:.2f} s, "
                f"channels {' '.join(series.present)}")
@@ -144,6 +151,10 @@ def import_(csv_path, rig_path, maps, out, partial) -> None:
 
 @cli.command("fit")
 @click.argument("path")
+@click.argument("more", nargs=-1, metavar="[REC]...")
+@click.option("--joint", is_flag=True,
+              help="fit PATH and REC... jointly: one configuration, shared r, e, Iy_B, Iz_B, Iyz_B; each swing "
+                   "its own initial state and biases (station.cli.inertia)")
 @click.option("--from", "t_from", type=float, help="window start [s], on the recording's time axis")
 @click.option("--to", "t_to", type=float, help="window end [s]")
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), help="use this rig file instead of the recording's")
@@ -157,20 +168,41 @@ def import_(csv_path, rig_path, maps, out, partial) -> None:
 @click.option("--max-iterations", type=click.IntRange(1, 1000), help="Gauss-Newton iterations at most (40)")
 @click.option("--swing", "swing_index", type=click.IntRange(0), metavar="K",
               help="fit the K-th swing found in the recording (0 = first; see `station list`)")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False), metavar="FILE.md",
+              help="also write the fit report (statistics, correlations, whiteness, provenance) to FILE.md; "
+                   "never replaces a file")
+@click.option("--fits-mcap", "fits_mcap", type=click.Path(dir_okay=False), metavar="FILE",
+              help="also write the recording's fits (its .fits.json and this one) as an MCAP file for "
+                   "Foxglove/Lichtblick, e.g. REC.fits.mcap; never replaces a file")
 @_PARTIAL
-def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything, max_iterations,
-            swing_index, partial) -> None:
+@_rerun_options(default_help="off; with no viewer reachable, saves REC.fit.rrd beside the recording")
+def fit_cmd(path, more, joint, t_from, t_to, rig_path, model, free, fix, as_json, everything, max_iterations,
+            swing_index, report_path, fits_mcap, partial, rerun_mode, rerun_target) -> None:
     """Fit a recording (PATH, or `latest` in recordings/) and print the estimates."""
+    if joint or more:
+        from .inertia import fit_joint_command
+        return fit_joint_command((path, *more), joint=joint, rig_path=rig_path, model=model, as_json=as_json,
+                                 max_iterations=max_iterations, partial=partial,
+                                 unsupported={"--from": t_from, "--to": t_to, "--swing": swing_index,
+                                              "--free": free, "--fix": fix, "--report": report_path,
+                                              "--fits-mcap": fits_mcap, "--rerun": rerun_mode})
     from ..estimation import FitOptions, fit_swing
-    from ..io.results import enter_marks, error_budget, fit_to_json, fits_path, read_fits
+    from ..io.results import enter_marks, error_budget, fit_provenance, fit_to_json, fits_path, read_fits
     from ..io.rigfile import load_rig
     from ..report import fit_table
+    _check_window(t_from, t_to)
+    for out in (report_path, fits_mcap):
+        if out is not None and Path(out).exists():
+            raise StationError(f"{out}: exists already; never replaced (choose another file)")
     rec = _read_whole(path, partial)
     rig = load_rig(rig_path) if rig_path else rec.rig
+    _window_holds_samples(rec, t_from, t_to)
     stored = fits_path(rec.path)
     marks = enter_marks(read_fits(stored)) if stored.exists() else []
+    chosen = []
 
     def said(sel) -> None:
+        chosen.append(sel)
         _refuse_breaks(rec, sel.series)
         if sel.note:
             click.echo(f"note: {sel.note}", err=True)
@@ -184,15 +216,98 @@ def fit_cmd(path, t_from, t_to, rig_path, model, free, fix, as_json, everything,
                           options=FitOptions(max_iterations=max_iterations) if max_iterations else None,
                           progress=None if as_json else _progress, on_selected=said)
     budget = error_budget(result, rig)
+    sel = chosen[-1] if chosen else None
+    prov = fit_provenance(rec.path, result.t, _window_text(t_from, t_to, swing_index, sel), rig)
+    data = fit_to_json(result, rig, budget, prov)
+    table = None
     if as_json:
-        click.echo(json.dumps(fit_to_json(result, rig, budget), indent=1))
+        click.echo(json.dumps(data, indent=1))
     else:
         hint = None
         if budget is not None and not budget.sources and result.converged:
             hint = _tape_hint(result, rig)
-        click.echo(fit_table(result, rig, everything=everything, budget=budget, hint=hint))
+        table = fit_table(result, rig, everything=everything, budget=budget, hint=hint)
+        click.echo(table)
+    if report_path is not None:
+        _write_report(report_path, result, rig, budget, data, rec.path, table, everything)
+    if fits_mcap is not None:
+        _write_fits_mcap(fits_mcap, rec, stored, result, data, sel)
+    _show_in_rerun(rerun_mode, rerun_target, rec, ".fit.rrd", result, rig, sel)
     _fail_unless_converged(result)
     _fail_on_mismatch(result, rig, rec.path)
+
+
+def _show_in_rerun(mode, target, rec, suffix, result, rig, sel, diagnosis=None) -> None:
+    """`--rerun MODE`: the recording's samples and the fit (and diagnosis) to Rerun (station.viz.show_fit);
+    with no viewer reachable, to the .rrd beside the recording named by suffix. Says where on stderr."""
+    if mode in (None, "off"):
+        return
+    from ..viz import show_fit
+    k = sel.swing if sel is not None and sel.swing is not None else 0
+    viz = show_fit(mode, target, Path(rec.path).with_suffix(suffix), rec.series, result, rig, k, diagnosis)
+    click.echo(f"Rerun: {viz.note}", err=True)
+
+
+def _check_window(t_from, t_to) -> None:
+    """Refuse a reversed or empty --from/--to window in one plain line."""
+    if t_from is not None and t_to is not None and not t_to > t_from:
+        raise StationError(f"--from {t_from:g} s --to {t_to:g} s: the window is "
+                           + ("empty (--to equals --from)" if t_to == t_from else "reversed (--to is before --from)")
+                           + "; give --from < --to [s, on the recording's time axis]")
+
+
+def _window_holds_samples(rec, t_from, t_to) -> None:
+    """Refuse a window that lies outside the recording, saying where the recording is."""
+    t = rec.series.t
+    if not t.size or (t_from is None and t_to is None):
+        return
+    lo = -math.inf if t_from is None else t_from
+    hi = math.inf if t_to is None else t_to
+    if not ((t >= lo) & (t <= hi)).any():
+        raise StationError(f"{rec.path}: the window {'' if t_from is None else f'--from {t_from:g} '}"
+                           f"{'' if t_to is None else f'--to {t_to:g} '}s holds no samples: the recording spans "
+                           f"{t[0]:.2f} - {t[-1]:.2f} s")
+
+
+def _window_text(t_from, t_to, swing_index, sel) -> str:
+    """How the fitted window was chosen, for the report's provenance."""
+    parts = []
+    if swing_index is not None:
+        parts.append(f"--swing {swing_index}")
+    if t_from is not None or t_to is not None:
+        parts.append(f"--from {t_from if t_from is not None else '-'} --to {t_to if t_to is not None else '-'}")
+    if not parts:
+        parts.append("the swing the detector found" if sel is not None and sel.swing is not None
+                     else "the whole record")
+    return ", ".join(parts)
+
+
+def _write_report(report_path, result, rig, budget, data, rec_path, table, everything) -> None:
+    """`station fit --report FILE.md`: the table and the report's lines, created exclusively."""
+    from ..report import fit_report_markdown, fit_table, report_lines
+    if table is None:
+        table = fit_table(result, rig, everything=everything, budget=budget)
+    text = fit_report_markdown(table, report_lines(data, result.model), f"Fit report: {rec_path}")
+    try:
+        with open(report_path, "x") as f:
+            f.write(text)
+    except FileExistsError:
+        raise StationError(f"{report_path}: exists already; never replaced (choose another file)") from None
+    except OSError as e:
+        raise StationError(f"{report_path}: cannot write the report: {e.strerror}") from None
+    click.echo(f"wrote {report_path}", err=True)
+
+
+def _write_fits_mcap(out, rec, stored, result, data, sel) -> None:
+    """`station fit --fits-mcap FILE`: the stored fits and this one, as a companion MCAP."""
+    from ..io.fitsmcap import recording_origin_ns, write_fits_mcap
+    from ..io.results import read_fits, swing_entry
+    entries = list(read_fits(stored)) if stored.exists() else []
+    t = result.t
+    k = sel.swing if sel is not None and sel.swing is not None else len(entries)
+    entries.append(swing_entry(k, float(t[0]), float(t[-1]), "station fit", len(t), status="fitted", fit=data))
+    path = write_fits_mcap(rec.path, entries, recording_origin_ns(rec.metadata), out)
+    click.echo(f"wrote {path}: {len(entries)} fit(s)", err=True)
 
 
 def _tape_hint(result, rig):
@@ -236,7 +351,9 @@ def _fail_on_mismatch(result, rig, path) -> None:
               help="level of each likelihood-ratio test")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 @_PARTIAL
-def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_json, partial) -> None:
+@_rerun_options(default_help="off; with no viewer reachable, saves REC.diagnose.rrd beside the recording")
+def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_json, partial, rerun_mode,
+                 rerun_target) -> None:
     """Show what the model gets wrong, name the cause, extend the model and measure the gain."""
     from ..diagnosis.engine import diagnose
     from ..diagnosis.report import diagnosis_text, diagnosis_to_json
@@ -244,8 +361,10 @@ def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_jso
     from ..io.results import enter_marks, fit_to_json, fits_path, read_fits
     from ..io.rigfile import load_rig
     from ..estimation.problem import check_series
+    _check_window(t_from, t_to)
     rec = _read_whole(path, partial)
     rig = load_rig(rig_path) if rig_path else rec.rig
+    _window_holds_samples(rec, t_from, t_to)
     stored = fits_path(rec.path)
     marks = enter_marks(read_fits(stored)) if stored.exists() else []
     sel = select(rec.series, t_from, t_to, swing_index, marks, str(rec.path))
@@ -259,6 +378,7 @@ def diagnose_cmd(path, t_from, t_to, swing_index, rig_path, model, alpha, as_jso
         click.echo(json.dumps(diagnosis_to_json(d, fit_to_json(d.fit, rig)), indent=1))
     else:
         click.echo(diagnosis_text(d, rig))
+    _show_in_rerun(rerun_mode, rerun_target, rec, ".diagnose.rrd", d.fit, rig, sel, diagnosis=d)
 
 
 @cli.command("calibrate")
@@ -321,11 +441,23 @@ def calibrate_cmd(bare_path, weighted_path, weight_text, rig_path, model, out, p
 @click.option("--seed", type=int, default=0, show_default=True, help="noise seed")
 @click.option("--rerun", "rerun_mode", type=click.Choice(["spawn", "save", "off"]), default="spawn",
               show_default=True, help="stream to a Rerun viewer (falls back to saving an .rrd)")
-def demo(seed, rerun_mode) -> None:
+@click.option("--aircraft", "campaign", is_flag=True,
+              help="simulate a campaign at five attitudes into recordings/aircraft-demo-STAMP/ and give the "
+                   "aircraft's c.g. and full tensor in F_A beside the truth (station inertia)")
+@click.option("--seconds", type=click.FloatRange(10, 120), default=20.0, show_default=True,
+              help="with --aircraft: each swing [s]")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="with --aircraft: the directory for the recordings [default: recordings/aircraft-demo-STAMP]")
+def demo(seed, rerun_mode, campaign, seconds, out_dir) -> None:
     """Simulate the Beaver swing into recordings/, fit it, show the estimates beside the truth.
 
     The swing follows the rig's exact physics, its 15 kg arms included; the fit is `station fit`'s
-    default model (linear+nonlinear-kinematics+arm-dynamics with the rig file's arm mass)."""
+    default model (linear+nonlinear-kinematics+arm-dynamics with the rig file's arm mass).
+    With --aircraft: a test campaign (pitch -5, 0, +5 deg; yaw 45, 90 deg; rig parts and a 50 kg
+    test weight), converted to the aircraft's c.g. and tensor in its own axes (docs/aircraft-inertia.md)."""
+    if campaign:
+        _demo_campaign(seed, seconds, out_dir)
+        return
     from ..estimation import default_model, fit
     from ..io.presets import load_preset, preset_truth
     from ..io.recording import RecordingWriter, read_recording
@@ -348,6 +480,12 @@ def demo(seed, rerun_mode) -> None:
     rec = read_recording(out)
     result = fit(rec.series, rec.rig, model=model, progress=_progress)
     click.echo(fit_table(result, rig, truth=effect_truth(rig, truth, effects)))
+    from ..io.results import fit_provenance, fit_to_json, fits_path, swing_entry, write_fits
+    t = result.t
+    prov = fit_provenance(out, t, "the whole record", rec.rig)
+    entry = swing_entry(0, float(t[0]), float(t[-1]), "demo", len(t), status="fitted",
+                        fit=fit_to_json(result, rec.rig, None, prov))
+    click.echo(f"fits stored in {write_fits(fits_path(out), [entry])} (`station list` shows them)")
     if rerun_mode != "off":
         from ..viz import open_sink
         viz = open_sink(rerun_mode, str(out.with_suffix(".rrd")) if rerun_mode == "save" else None,
@@ -357,3 +495,41 @@ def demo(seed, rerun_mode) -> None:
         viz.close()
         click.echo(viz.note or (f"Rerun: saved {viz.path}" if viz.path else "Rerun: streamed to the viewer"))
     _fail_unless_converged(result)
+
+
+def _demo_campaign(seed: int, seconds: float, out_dir: str | None) -> None:
+    """`station demo --aircraft`: write the campaign, convert it, print it beside the truth."""
+    from ..aircraft.table import table_text
+    from ..aircraft.tensors import COMPONENTS
+    from ..aircraft.workflow import SwingInput, aircraft_inertia
+    from ..io.aircraftfile import aircraft_of
+    from ..io.campaign import demo_truth, write_campaign
+    from ..io.recording import read_recording
+    from ..io.stamps import file_stamp
+    out = Path(out_dir) if out_dir else RECORDINGS / f"aircraft-demo-{file_stamp()}"
+    click.echo(f"simulating 5 swings of {seconds:g} s (exact physics, 15 kg arms) into {out}/ ...", err=True)
+    paths = write_campaign(out, seconds=seconds, seed=seed, progress=lambda m: click.echo(f"  {m}", err=True))
+    items, setup = [], None
+    for path in paths:
+        rec = read_recording(path)
+        meta = rec.metadata.get("station.recording", {})
+        setup = setup or aircraft_of(rec.rig.text, str(path))
+        att = (float(meta["pitch_attitude_deg"]), float(meta["yaw_attitude_deg"]))
+        items.append(SwingInput(name=path.name, load_condition=meta["load_condition"],
+                                attachment=setup.attachment(*att, str(path)).name, rig=rec.rig,
+                                series=rec.series, nominal_deg=att))
+    outcome = aircraft_inertia(items, setup, passes=2, progress=lambda m: click.echo(f"  {m} ...", err=True))
+    click.echo(table_text(outcome.results))
+    truth = demo_truth()
+    got = next(iter(outcome.results.values())).corrected
+    click.echo("\nthe aircraft alone (test weight and rig parts removed) against the truth of the simulation:")
+    click.echo(f"{'':6s}{'estimate':>14s}{'sigma':>11s}{'truth':>12s}{'error/sigma':>13s}  unit")
+    for k in ("x", "y", "z"):
+        q = got.cg[k]
+        click.echo(f"{k:6s}{q.value:14.4f}{q.sigma:11.2g}{truth[k]:12.4f}{(q.value - truth[k]) / q.sigma:+13.2f}  m")
+    for k in COMPONENTS:
+        q = got.inertia[k]
+        z = (q.value - truth[k]) / q.sigma if q.sigma > 0 else float("nan")
+        click.echo(f"{k:6s}{q.value:14.2f}{q.sigma:11.2g}{truth[k]:12.2f}{z:+13.2f}  kg m^2  "
+                   f"({got.conditioning.get(k, '')})")
+    click.echo(f"\nthe recordings: `station inertia {out}` gives the same table from the files")

@@ -1,6 +1,6 @@
 """The acquisition commands: record, replay, list, recover (added to the main group by `register`).
 
-    station record --port /dev/ttyUSB0 --rig beaver.toml --load-condition A --pitch-attitude 0
+    station record --port /dev/ttyUSB0 --rig station/presets/beaver.toml --load-condition A --pitch-attitude 0
     station record --port "sim://beaver?speed=1" --seconds 60          (the preset's rig by default)
     station replay recordings/20250101T120000Z-A.mcap --speed 4
     station list [recordings]
@@ -14,6 +14,7 @@ Errors are StationErrors, which the main group prints as one line.
 """
 from __future__ import annotations
 
+import math
 import os
 import queue
 import signal
@@ -121,11 +122,28 @@ def _float_text(value: float | None) -> str:
     return "" if value is None else repr(float(value))
 
 
-def _rerun_options(f):
-    """The --rerun MODE and --rerun-target options of record and replay."""
+def _coach_options(f):
+    """The swing coach's options of record and replay (station.diagnosis.coach)."""
+    from ..diagnosis.coach import TARGET_SIGMA
+    f = click.option("--no-coach", "no_coach", is_flag=True, help="no swing coach in the status line and Rerun")(f)
+    return click.option("--target-sigma", type=float, default=TARGET_SIGMA, show_default=True,
+                        help="swing coach: a swing is good enough once the predicted sigma of r, Iy_B, "
+                             "Iz_B, Iyz_B are all below this, relative to their values [%]")(f)
+
+
+def _check_target(value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise click.BadParameter(f"must be > 0 %, found {value}", param_hint="--target-sigma")
+
+
+def _rerun_options(f=None, *, default_help: str = "spawn on a terminal, else off"):
+    """The --rerun MODE and --rerun-target options of record and replay (and fit, diagnose: with
+    their own default_help)."""
+    if f is None:
+        return lambda g: _rerun_options(g, default_help=default_help)
     f = click.option("--rerun-target", default=None, help="spawn: port; connect: gRPC url; save: .rrd path")(f)
     return click.option("--rerun", "rerun_mode", type=click.Choice(RERUN_MODES), default=None,
-                        help="Rerun sink (default: spawn on a terminal, else off)")(f)
+                        help=f"Rerun sink (default: {default_help})")(f)
 
 
 @cli.command("record")
@@ -143,9 +161,10 @@ def _rerun_options(f):
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="recording to create (default recordings/<UTC time>-<load condition>.mcap)")
 @click.option("--diagnose", is_flag=True, help="diagnose each swing after its fit (station diagnose)")
+@_coach_options
 @_rerun_options
 def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_attitude, seconds,
-           swing_seconds, out, diagnose, rerun_mode, rerun_target):
+           swing_seconds, out, diagnose, target_sigma, no_coach, rerun_mode, rerun_target):
     """Record swings from the IMU, fitting each swing as it ends."""
     from ..live.session import run_live
 
@@ -158,9 +177,12 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
     for name, value in (("--seconds", seconds), ("--swing-seconds", swing_seconds)):
         if value is not None and not value > 0:
             raise click.BadParameter(f"must be > 0 s, found {value}", param_hint=name)
+    _check_target(target_sigma)
     out_path = Path(out) if out else default_out(load_condition, RECORDINGS)
     metadata = {"load_condition": load_condition, "pitch_attitude_deg": _float_text(pitch_attitude),
                 "yaw_attitude_deg": _float_text(yaw_attitude)}
+    click.echo(f"opening {port} ({driver} protocol) -> {out_path}; the first status line follows once "
+               "samples arrive (the fitter starts meanwhile)", err=True)
     stop = threading.Event()
     enter = None
     if sys.stdin is not None and sys.stdin.isatty():
@@ -171,7 +193,7 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
                            seconds=seconds, swing_seconds=swing_seconds,
                            rerun_mode=_rerun_mode(rerun_mode), rerun_target=rerun_target,
                            stop_event=stop, enter_events=enter, diagnose=diagnose,
-                           unique_name=out is None)
+                           unique_name=out is None, coach=not no_coach, target_sigma=target_sigma)
     _summary_lines(summary)
     if summary.exit_code:
         click.echo(f"error: {summary.error}", err=True)
@@ -184,22 +206,26 @@ def record(port, baud, driver, rig_path, load_condition, pitch_attitude, yaw_att
 @click.option("--fits-out", type=click.Path(dir_okay=False), default=None,
               help="also write the replay's fits here (the live .fits.json is never touched)")
 @click.option("--diagnose", is_flag=True, help="diagnose each swing after its fit (station diagnose)")
+@_coach_options
 @_rerun_options
-def replay(file, speed, swing_seconds, fits_out, diagnose, rerun_mode, rerun_target):
+def replay(file, speed, swing_seconds, fits_out, diagnose, target_sigma, no_coach, rerun_mode, rerun_target):
     """Run a recording through the live pipeline: the same swings, the same fits."""
     from ..live.session import run_replay
 
     if speed is not None and not speed > 0:
         raise click.BadParameter(f"must be > 0 (times real time), found {speed}", param_hint="--speed")
+    _check_target(target_sigma)
     stop = threading.Event()
     with _stop_on_signals(stop):
         summary = run_replay(file, speed, _rerun_mode(rerun_mode), rerun_target, fits_out=fits_out,
-                             swing_seconds=swing_seconds, stop_event=stop, diagnose=diagnose)
+                             swing_seconds=swing_seconds, stop_event=stop, diagnose=diagnose,
+                             coach=not no_coach, target_sigma=target_sigma)
     _summary_lines(summary)
 
 @cli.command("list")
 @click.argument("directory", type=click.Path(file_okay=False), default="recordings")
-def list_(directory):
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object instead of lines")
+def list_(directory, as_json):
     """Recordings in a directory, with their metadata and the swings fitted beside them."""
     from ..io.listing import RecordingOverview, recording_overview
     from ..io.recording import read_recording
@@ -208,7 +234,11 @@ def list_(directory):
     d = Path(directory)
     if not d.is_dir():
         raise StationError(f"{directory}: recordings directory not found")
-    files = sorted(p for p in d.glob("*.mcap") if p.is_file())
+    files = sorted(p for p in d.glob("*.mcap") if p.is_file() and not p.name.endswith(".fits.mcap"))
+    if as_json:
+        import json
+        click.echo(json.dumps(_listing_json(d, files), indent=1))
+        return
     if not files:
         click.echo(f"{directory}: no recordings (*.mcap)")
         return
@@ -240,6 +270,28 @@ def list_(directory):
                 click.echo(f"    {fp.name}: unreadable: {e}")
         else:
             click.echo("    no fits")
+
+def _listing_json(directory: Path, files) -> dict:
+    """`station list --json`: {"directory", "recordings": [{"file", "complete", "samples", "duration_s",
+    "metadata": {RECORD: {KEY: VALUE}}, "counts", "fits": [.fits.json entries] or null, "error"}]}."""
+    from ..io.listing import RecordingOverview, recording_overview
+    from ..io.recording import read_recording
+    from ..io.results import fits_path, read_fits
+    out = []
+    for p in files:
+        item = {"file": str(p), "complete": None, "samples": None, "duration_s": None, "metadata": None,
+                "counts": None, "fits": None, "error": None}
+        try:
+            rec = recording_overview(p) or RecordingOverview.of(read_recording(p))
+            item |= {"complete": rec.complete, "samples": rec.samples,
+                     "duration_s": rec.duration if math.isfinite(rec.duration) else None,
+                     "metadata": rec.metadata, "counts": rec.counts}
+            fp = fits_path(p)
+            item["fits"] = read_fits(fp) if fp.exists() else None
+        except StationError as e:
+            item["error"] = str(e)
+        out.append(item)
+    return {"directory": str(directory), "recordings": out}
 
 @cli.command("recover")
 @click.argument("file", type=click.Path(dir_okay=False))

@@ -26,7 +26,7 @@ from mcap.stream_reader import breakup_chunk
 
 from ..errors import RecordingError
 from .files import open_input
-from .recording import FORMAT_VERSION, MAGIC, TOPIC
+from .recording import MAGIC, READ_VERSIONS, TOPIC
 
 _FOOTER = 1 + 8 + 8 + 8 + 4   # [bytes] opcode, length, summary_start, summary_offset_start, summary_crc
 
@@ -108,7 +108,7 @@ def _from_summary(f) -> RecordingOverview | None:
     channel = imu[0].id
     n = int(summary.statistics.channel_message_counts.get(channel, 0))
     metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    if metadata.get("station.recording", {}).get("format_version") != FORMAT_VERSION:
+    if metadata.get("station.recording", {}).get("format_version") not in READ_VERSIONS:
         return None
     stored = metadata.get("station.counts", {}).get("samples")
     if stored is None or not stored.isdigit() or int(stored) != n:

@@ -1,4 +1,4 @@
-"""MCAP recordings of IMU swings, format version 1 (docs/recording-format.md).
+"""MCAP recordings of IMU swings, format version 2 (docs/recording-format.md); version 1 still reads.
 
 A recording holds, in this order:
     header, attachment rig.toml (the rig file text), metadata station.recording and station.rig,
@@ -9,6 +9,18 @@ The writer closes a chunk and fsyncs at least once a second (of wall time or of 
 process killed with SIGKILL leaves a readable file missing at most the last second of samples.
 The reader never seeks past what is there: it finds the last whole record and streams up to it, so
 an unfinished file (no footer, a torn last chunk) reads back every complete chunk.
+
+Version 2 is what MCAP viewers decode (Foxglove, Lichtblick: their parseJsonSchema takes one JSON
+type per field and no "null"): every field has a single type, an absent channel (or sequence number)
+is left out of the message instead of written as null, and the record times are on one absolute
+clock, the Unix time of the recording's start plus the sample time::
+
+    log_time = publish_time = log_time_origin_ns + round(t * 1e9)      [ns since 1970-01-01 UTC]
+
+(log_time_origin_ns, in station.recording, is the wall-clock time the writer opened the file, the
+attachment's time too). The device's clock stays in the message (t_acq, seq); t may be negative.
+Version 1 (every field "type": [T, "null"], log_time = t clamped at 0, publish_time = t_acq) is
+read as before.
 """
 from __future__ import annotations
 
@@ -44,7 +56,8 @@ from .rigfile import check_plausible, dump_rig, parse_rig
 from .stamps import iso_stamp
 from ..series import CHANNELS, ImuSeries
 
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"
+READ_VERSIONS = ("1", "2")   # format versions the reader accepts
 TOPIC = "/imu"
 SCHEMA_NAME = "station.ImuSample"
 RIG_ATTACHMENT = "rig.toml"
@@ -55,7 +68,27 @@ _MESSAGE_OVERHEAD = 64    # [bytes] a message's record and index entry beside it
 _CHUNK_OVERHEAD = 1024    # [bytes] a chunk's record header and message index header (an upper bound)
 MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 
+_CHANNEL_TEXT = {"p": "roll rate in F_M [rad/s]", "q": "pitch rate in F_M [rad/s]", "r": "yaw rate in F_M [rad/s]",
+                 "ax": "specific force along x_M [m/s^2]", "ay": "specific force along y_M [m/s^2]",
+                 "az": "specific force along z_M [m/s^2]"}
+
 IMU_SAMPLE_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$comment": f"station recording format {FORMAT_VERSION}",
+    "title": SCHEMA_NAME,
+    "description": ("One IMU sample in F_M. t = t_acq - filter_delay. A channel not measured, or a "
+                    "sequence number the device does not send, is left out."),
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "time the physical signal occurred [s]"},
+        "t_acq": {"type": "number", "description": "acquisition time stamped by the device [s]"},
+        "seq": {"type": "integer", "description": "device sequence number"},
+        **{c: {"type": "number", "description": _CHANNEL_TEXT[c]} for c in CHANNELS},
+    },
+    "required": ["t", "t_acq"],
+}
+
+IMU_SAMPLE_SCHEMA_V1: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": SCHEMA_NAME,
     "description": "One IMU sample in F_M. t = t_acq - filter_delay. null: channel not measured.",
@@ -70,15 +103,23 @@ IMU_SAMPLE_SCHEMA: dict[str, Any] = {
     },
     "required": ["t", "t_acq", "seq", *CHANNELS],
 }
+"""The schema of format version 1 (recordings written before 2026-12-18), kept to document and test
+what the reader still accepts."""
 
 RECORDING_KEYS = ("driver", "port", "load_condition", "pitch_attitude_deg", "yaw_attitude_deg",
                   "source")
-_RESERVED_KEYS = ("format_version", "software_version", "created", "filter_delay_removed")
+_RESERVED_KEYS = ("format_version", "software_version", "created", "filter_delay_removed",
+                  "log_time_origin_ns")
 
 
-def _ns(t: float) -> int:
-    """MCAP time stamp [ns] of a time on the recording's own axis [s]; negative times clamp to 0."""
-    return max(0, round(t * 1e9))
+def log_time_ns(origin_ns: int, t: float) -> int:
+    """MCAP log time [ns since the Unix epoch] of sample time t [s]: origin_ns + round(t * 1e9), no
+    clamping (a negative t is simply before the origin). RecordingError if it falls before 1970."""
+    ns = origin_ns + round(t * 1e9)
+    if ns < 0:
+        raise RecordingError(f"sample time t = {t} s lies before 1970 on the recording's clock "
+                             f"(origin {origin_ns} ns); MCAP times are unsigned")
+    return ns
 
 
 def _rig_text(rig: Rig) -> str:
@@ -222,7 +263,8 @@ class _Sink:
 
 
 class RecordingWriter:
-    """Writes one swing to an MCAP file, crash-tolerant: at most ~1 s of samples is lost on SIGKILL.
+    """Writes a recording (every sample of a session, so every swing in it) to an MCAP file,
+    crash-tolerant: at most ~1 s of samples is lost on SIGKILL.
 
     path : the file to create (never overwritten: an existing file is an error, unless `unique`)
     rig : the rig the swing was recorded on; its text (or dump_rig of it) is attached as rig.toml
@@ -281,6 +323,7 @@ class RecordingWriter:
             SCHEMA_NAME, "jsonschema", json.dumps(IMU_SAMPLE_SCHEMA).encode())
         self._channel = self._writer.register_channel(TOPIC, "json", schema_id)
         now = time.time_ns()
+        self.origin_ns = now    # [ns] Unix time of sample time 0: every log_time is on this clock
         text = _rig_text(rig)
         self._writer.add_attachment(now, now, RIG_ATTACHMENT, RIG_MEDIA_TYPE, text.encode())
         recording = {
@@ -289,6 +332,7 @@ class RecordingWriter:
             "created": iso_stamp(),
             **{k: "" for k in RECORDING_KEYS},
             "filter_delay_removed": "true",
+            "log_time_origin_ns": str(now),
             **meta,
         }
         self._writer.add_metadata("station.recording", recording)
@@ -337,14 +381,21 @@ class RecordingWriter:
         t, t_acq = float(t), float(t_acq)
         if not (math.isfinite(t) and math.isfinite(t_acq)):
             raise RecordingError(f"{self.path}: sample times must be finite, found t={t}, t_acq={t_acq}")
-        sample: dict[str, Any] = {"t": t, "t_acq": t_acq, "seq": None if seq is None else int(seq)}
+        sample: dict[str, Any] = {"t": t, "t_acq": t_acq}
+        if seq is not None:
+            sample["seq"] = int(seq)
         for name, v in zip(CHANNELS, values):
             v = float(v)
             if math.isinf(v):
                 raise RecordingError(f"{self.path}: {name} must be finite or NaN (absent), found {v}")
-            sample[name] = None if math.isnan(v) else v
+            if not math.isnan(v):      # absent: left out (format 2), never null
+                sample[name] = v
         data = json.dumps(sample).encode()
-        self._writer.add_message(self._channel, _ns(t), data, _ns(t_acq), self._samples % 2**32)
+        try:
+            stamp = log_time_ns(self.origin_ns, t)
+        except RecordingError as e:
+            raise RecordingError(f"{self.path}: {e}") from None
+        self._writer.add_message(self._channel, stamp, data, stamp, self._samples % 2**32)
         self._samples += 1
         self._pending += len(data) + _MESSAGE_OVERHEAD
         if self._t_flushed is None:
@@ -770,9 +821,9 @@ def read_recording(path: str | Path) -> Recording:
             raise RecordingError(f"{where}: unfinished recording ends after {raw.whole} bytes, "
                                  "before its station.recording metadata; nothing to read")
         raise RecordingError(f"{where}: no station.recording metadata; not a station recording")
-    if info.get("format_version") != FORMAT_VERSION:
-        raise RecordingError(f"{where}: recording format_version must be {FORMAT_VERSION}, "
-                             f"found {info.get('format_version')!r}")
+    if info.get("format_version") not in READ_VERSIONS:
+        raise RecordingError(f"{where}: recording format_version must be one of "
+                             f"{', '.join(READ_VERSIONS)}, found {info.get('format_version')!r}")
     rig_files = [a for a in raw.attachments if a.name == RIG_ATTACHMENT]
     if not rig_files:
         raise RecordingError(f"{where}: no {RIG_ATTACHMENT} attachment")
@@ -795,9 +846,9 @@ def read_recording(path: str | Path) -> Recording:
     for i, m in enumerate(messages):
         try:
             s = json.loads(m.data)
-            t[i], t_acq[i], seq[i] = s["t"], s["t_acq"], s["seq"]
+            t[i], t_acq[i], seq[i] = s["t"], s["t_acq"], s.get("seq")
             for j, c in enumerate(CHANNELS):
-                if s[c] is not None:
+                if s.get(c) is not None:     # left out (format 2) or null (format 1): absent
                     y[i, j] = s[c]
         except (ValueError, KeyError, TypeError) as e:
             raise RecordingError(f"{where}: {TOPIC} message {i} is not a {SCHEMA_NAME}: {e}") from None

@@ -22,12 +22,14 @@ The built-in rigs (presets) are station/presets/<name>.toml (station.io.presets)
 """
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import RigFileError
+from .aircraftfile import parse_aircraft
 from .files import open_input
 from ..rig import (DEFAULT_FILTER_DELAY, DEFAULT_ORIENTATION_DEG, DEFAULT_RESOLUTION, ORIENTATION_RANGE_DEG,
                    PLAUSIBLE, Rig)
@@ -61,9 +63,31 @@ class _Checker:
 
     def __init__(self, source: str) -> None:
         self.source = source
+        self.errors: list[str] = []   # every error found so far (a file reports all, not the first)
+        self.unknown: dict[str, list[str]] = {}   # table -> its unknown keys (typos)
 
     def fail(self, message: str) -> RigFileError:
         return RigFileError(f"{self.source}: {message}")
+
+    def collect(self, call: Callable[..., Any], *args: Any, **kw: Any) -> Any:
+        """call(*args, **kw), or None with its error kept in `errors`."""
+        try:
+            return call(*args, **kw)
+        except RigFileError as e:
+            self.errors.append(str(e).removeprefix(f"{self.source}: "))
+            return None
+
+    def _misspelt(self, table: str, key: str) -> bool:
+        """Whether a missing key is explained by an unknown key of its table that is a typo of it (the
+        unknown key is reported; "missing" would say the same thing twice)."""
+        return bool(difflib.get_close_matches(key, self.unknown.get(table, []), n=1, cutoff=0.8))
+
+    def raise_errors(self) -> None:
+        """RigFileError, one line, with every error found: "<file>: E" or "<file>: N errors: E1; E2; ..."."""
+        if len(self.errors) == 1:
+            raise self.fail(self.errors[0])
+        if self.errors:
+            raise self.fail(f"{len(self.errors)} errors: " + "; ".join(self.errors))
 
     def table(self, doc: dict, name: str, keys: tuple[str, ...]) -> dict:
         if name not in doc:
@@ -73,14 +97,15 @@ class _Checker:
             raise self.fail(f"{name} must be a table [{name}], found {_show(table)}")
         for key in table:
             if key not in keys:
-                raise self.fail(f"unknown key [{name}] {key} (expected one of: {', '.join(keys)})")
+                self.errors.append(f"unknown key [{name}] {key} (expected one of: {', '.join(keys)})")
+                self.unknown.setdefault(name, []).append(key)
         return table
 
     def number(self, table: dict, where: str, key: str, unit: str, what: str,
                check: tuple[str, Callable[[float], bool]], default: Any = ...) -> Any:
         name = f"[{where}] {key}"
         if key not in table:
-            if default is ...:
+            if default is ... and not self._misspelt(where, key):
                 raise self.fail(f"{name} is missing (expected {what} [{unit}])")
             return default
         return self._value(table[key], name, unit, what, check)
@@ -104,7 +129,7 @@ class _Checker:
         n = len(labels)
         unit_text = units[0] if len(set(units)) == 1 else ", ".join(units)
         if key not in table:
-            if default is ...:
+            if default is ... and not self._misspelt(where, key):
                 raise self.fail(f"{name} is missing (expected {what}: an array of {n} numbers [{unit_text}])")
             return default
         value = table[key]
@@ -128,7 +153,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
 }
 _UNCERTAIN_KEYS = ("pendulum_length", "half_separation", "mass", "arm_mass", "arm_cg", "arm_inertia",
                    "filter_delay", "imu")
-_TOP_KEYS = ("version", *_TABLES, "uncertainty")
+_TOP_KEYS = ("version", *_TABLES, "uncertainty", "aircraft")   # [aircraft]: station.io.aircraftfile
 _RESOLUTION_LABELS = ("p", "q", "r", "ax", "ay", "az")
 _RESOLUTION_UNITS = ("rad/s",) * 3 + ("m/s^2",) * 3
 
@@ -138,7 +163,8 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
 
     text : the TOML text
     source : name of the file, used in error messages
-    Raises RigFileError (one line: file, key, expected, found) for any invalid, missing or unknown key.
+    Raises RigFileError (one line: file, key, expected, found) for any invalid, missing or unknown key;
+    a file with several errors gets them all in that line ("<file>: N errors: E1; E2; ...").
     """
     c = _Checker(source)
     try:
@@ -148,41 +174,49 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
     for key, value in doc.items():
         if key not in _TOP_KEYS:
             found = f"table [{key}]" if isinstance(value, dict) else f"key {key}"
-            raise c.fail(f"unknown {found} (expected one of: version, "
-                         f"{', '.join('[' + t + ']' for t in (*_TABLES, 'uncertainty'))})")
+            c.errors.append(f"unknown {found} (expected one of: version, "
+                            f"{', '.join('[' + t + ']' for t in (*_TABLES, 'uncertainty'))})")
     if "version" in doc:
         version = doc["version"]
         if not _is_number(version) or version != FORMAT_VERSION:
-            raise c.fail(f"version must be {FORMAT_VERSION}, found {_show(version)}")
-    rig_t = c.table(doc, "rig", _TABLES["rig"])
-    body_t = c.table(doc, "body", _TABLES["body"])
-    imu_t = c.table(doc, "imu", _TABLES["imu"])
-    uncertainty = _uncertainty(c, doc)
-    return Rig(
-        pendulum_length=c.number(rig_t, "rig", "pendulum_length", "m", "the arm length R_o", _POSITIVE),
-        half_separation=c.number(rig_t, "rig", "half_separation", "m",
-                                 "half the distance d between the arms", _POSITIVE),
-        arm_mass=c.number(rig_t, "rig", "arm_mass", "kg", "the mass of each arm", _NON_NEGATIVE,
-                          default=None),
-        arm_cg=c.number(rig_t, "rig", "arm_cg", "m", "each arm's c.g. below its upper hinge", _POSITIVE,
+            c.errors.append(f"version must be {FORMAT_VERSION}, found {_show(version)}")
+    rig_t = c.collect(c.table, doc, "rig", _TABLES["rig"])
+    body_t = c.collect(c.table, doc, "body", _TABLES["body"])
+    imu_t = c.collect(c.table, doc, "imu", _TABLES["imu"])
+    uncertainty = c.collect(_uncertainty, c, doc)
+
+    def get(table: dict | None, check: Callable[..., Any], *args: Any, **kw: Any) -> Any:
+        # a key of a missing table is not reported again
+        return None if table is None else c.collect(check, table, *args, **kw)
+
+    c.collect(parse_aircraft, doc, source)   # checked here; station.io.aircraftfile.aircraft_of reads it from text
+    values = dict(
+        pendulum_length=get(rig_t, c.number, "rig", "pendulum_length", "m", "the arm length R_o", _POSITIVE),
+        half_separation=get(rig_t, c.number, "rig", "half_separation", "m",
+                            "half the distance d between the arms", _POSITIVE),
+        arm_mass=get(rig_t, c.number, "rig", "arm_mass", "kg", "the mass of each arm", _NON_NEGATIVE,
+                     default=None),
+        arm_cg=get(rig_t, c.number, "rig", "arm_cg", "m", "each arm's c.g. below its upper hinge", _POSITIVE,
+                   default=None),
+        arm_inertia=get(rig_t, c.number, "rig", "arm_inertia", "kg m^2",
+                        "each arm's inertia about its c.g., perpendicular to it", _NON_NEGATIVE,
                         default=None),
-        arm_inertia=c.number(rig_t, "rig", "arm_inertia", "kg m^2",
-                             "each arm's inertia about its c.g., perpendicular to it", _NON_NEGATIVE,
-                             default=None),
-        mass=c.number(body_t, "body", "mass", "kg", "the total suspended mass", _POSITIVE),
-        imu_position=c.vector(imu_t, "imu", "position", ("m",) * 3, "the IMU position from O in F_B",
-                              _ANY, ("x", "y", "z")),
-        imu_orientation_deg=c.vector(imu_t, "imu", "orientation", ("deg",) * 3,
-                                     "the IMU yaw, pitch, roll in F_B", _ANGLE,
-                                     ("psi", "theta", "phi"), default=DEFAULT_ORIENTATION_DEG),
-        filter_delay=c.number(imu_t, "imu", "filter_delay", "s", "the anti-aliasing filter delay",
-                              _NON_NEGATIVE, default=DEFAULT_FILTER_DELAY),
-        resolution=c.vector(imu_t, "imu", "resolution", _RESOLUTION_UNITS, "the channel resolutions",
-                            _POSITIVE, _RESOLUTION_LABELS, default=DEFAULT_RESOLUTION),
+        mass=get(body_t, c.number, "body", "mass", "kg", "the total suspended mass", _POSITIVE),
+        imu_position=get(imu_t, c.vector, "imu", "position", ("m",) * 3, "the IMU position from O in F_B",
+                         _ANY, ("x", "y", "z")),
+        imu_orientation_deg=get(imu_t, c.vector, "imu", "orientation", ("deg",) * 3,
+                                "the IMU yaw, pitch, roll in F_B", _ANGLE,
+                                ("psi", "theta", "phi"), default=DEFAULT_ORIENTATION_DEG),
+        filter_delay=get(imu_t, c.number, "imu", "filter_delay", "s", "the anti-aliasing filter delay",
+                         _NON_NEGATIVE, default=DEFAULT_FILTER_DELAY),
+        resolution=get(imu_t, c.vector, "imu", "resolution", _RESOLUTION_UNITS, "the channel resolutions",
+                       _POSITIVE, _RESOLUTION_LABELS, default=DEFAULT_RESOLUTION),
         uncertainty=uncertainty,
         source=source,
         text=text,
     )
+    c.raise_errors()
+    return Rig(**values)
 
 
 def _uncertainty(c: _Checker, doc: dict) -> tuple[tuple[str, float], ...]:

@@ -14,6 +14,10 @@ the first swing is recorded) and serves one fit after another; it ignores SIGINT
 SIGHUP (the recorder decides when fits end) and runs in a session of its own, so a terminal's
 Ctrl-C or hang-up reaches only the recorder. It ends when its stdin closes or its parent dies.
 The same code, the same library and one BLAS thread: a fit gives the same bits as in the recorder.
+
+The swing coach (station.diagnosis.coach) runs in a second such process (`coach_worker`), so that
+its requests never wait behind a long fit: FitWorker.submit_coach(series, rig, model, target). It
+runs at a lower CPU priority (COACH_NICENESS): on a busy machine the recorder and the fits come first.
 """
 from __future__ import annotations
 
@@ -31,6 +35,8 @@ from typing import Any
 from ..errors import FitError
 
 PARENT_POLL = 0.5  # [s] how often the fit process checks that the recorder is still there
+COACH_NICENESS = 10
+"""The swing coach's process runs this much nicer than the recorder (advice may wait, fits not)."""
 
 
 class FitAbandoned(FitError):
@@ -45,6 +51,18 @@ def _job(series, rig, model: str, diagnose: bool):
         return d.fit, d
     from ..estimation import fit
     return fit(series, rig, model=model), None
+
+
+COACH_JOB = "coach"
+"""The first item of a coach job (a fit job's first item is the series)."""
+
+
+def _run(args: tuple):
+    """A job's answer: the coach's Coaching for a COACH_JOB, else the fit of `_job`."""
+    if isinstance(args[0], str) and args[0] == COACH_JOB:
+        from ..diagnosis.coach import coach
+        return coach(*args[1:])
+    return _job(*args)
 
 
 def _picklable(e: BaseException) -> BaseException:
@@ -62,9 +80,14 @@ def _watch_parent(parent: int) -> None:
             os._exit(1)
 
 
-def serve() -> None:
+def serve(niceness: int = 0) -> None:
     """The fit process: read (series, rig, model, diagnose) jobs from stdin, answer each on stdout
-    with (True, result) or (False, exception)."""
+    with (True, result) or (False, exception); niceness : added to the process's nice value."""
+    if niceness:
+        try:
+            os.nice(niceness)
+        except OSError:
+            pass
     for name in ("SIGINT", "SIGTERM", "SIGHUP"):
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), signal.SIG_IGN)
@@ -79,7 +102,7 @@ def serve() -> None:
         except EOFError:
             return
         try:
-            answer: tuple[bool, Any] = (True, _job(*args))
+            answer: tuple[bool, Any] = (True, _run(args))
         except BaseException as e:  # noqa: BLE001 - every failure is the job's answer
             answer = (False, _picklable(e))
         pickle.dump(answer, answers, protocol=pickle.HIGHEST_PROTOCOL)
@@ -89,7 +112,8 @@ def serve() -> None:
 class FitWorker:
     """Runs fits one after another in a fit process; see the module docstring."""
 
-    def __init__(self) -> None:
+    def __init__(self, niceness: int = 0) -> None:
+        self.niceness = int(niceness)   # added to the fit process's nice value
         self._lock = threading.Condition()
         self._jobs: deque[tuple[Future, tuple]] = deque()
         self._proc: subprocess.Popen | None = None
@@ -104,6 +128,16 @@ class FitWorker:
         with self._lock:
             self._closed = False
             self._jobs.append((future, (series, rig, model, diagnose)))
+            self._wake()
+        return future
+
+    def submit_coach(self, series, rig, model: str, target: float) -> Future:
+        """A Future of the swing coach's view of series (station.diagnosis.coach.Coaching);
+        target : the target of every relative sigma [%]."""
+        future: Future = Future()
+        with self._lock:
+            self._closed = False
+            self._jobs.append((future, (COACH_JOB, series, rig, model, float(target))))
             self._wake()
         return future
 
@@ -163,7 +197,7 @@ class FitWorker:
                 if self._closed:
                     return
                 if self._proc is None or self._proc.poll() is not None:
-                    self._proc = _start()
+                    self._proc = _start(self.niceness)
                 self._warm = False
                 if not self._jobs:
                     continue
@@ -184,7 +218,10 @@ class FitWorker:
             if void:
                 future.set_exception(FitAbandoned("abandoned: the recorder stopped before the fit finished"))
             elif value is None and not ok:
-                code = proc.poll()
+                try:   # the pipe's end can be seen before the process is reaped: wait for its status
+                    code = proc.wait(1.0)
+                except subprocess.TimeoutExpired:
+                    code = None
                 _kill(proc)
                 future.set_exception(FitError(
                     f"the fit process ended (exit status {code}"
@@ -195,11 +232,11 @@ class FitWorker:
                 future.set_exception(value)
 
 
-def _start() -> subprocess.Popen:
+def _start(niceness: int = 0) -> subprocess.Popen:
     root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return subprocess.Popen([sys.executable, "-c", "from station.live.fitter import serve; serve()"],
+    return subprocess.Popen([sys.executable, "-c", f"from station.live.fitter import serve; serve({int(niceness)})"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=env,
                             start_new_session=True, close_fds=True)
 
@@ -217,16 +254,24 @@ def _kill(proc: subprocess.Popen) -> None:
         pass
 
 
-_shared: FitWorker | None = None
+_shared: dict[str, FitWorker] = {}   # "fit", "coach": the process's workers
 _shared_lock = threading.Lock()
+
+
+def _process_worker(kind: str, niceness: int = 0) -> FitWorker:
+    with _shared_lock:
+        if kind not in _shared:
+            _shared[kind] = FitWorker(niceness)
+            import atexit
+            atexit.register(_shared[kind].close)
+        return _shared[kind]
 
 
 def shared_worker() -> FitWorker:
     """The process's fit worker (one fit process however many pipelines run one after another)."""
-    global _shared
-    with _shared_lock:
-        if _shared is None:
-            _shared = FitWorker()
-            import atexit
-            atexit.register(_shared.close)
-        return _shared
+    return _process_worker("fit")
+
+
+def coach_worker() -> FitWorker:
+    """The process's swing-coach worker: a fit process of its own, beside the fits' (module docstring)."""
+    return _process_worker("coach", COACH_NICENESS)

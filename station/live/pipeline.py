@@ -23,6 +23,12 @@ Stopping: `finish` waits for the fits; once `stop_event` is set, while they use 
 CPU time at most (STOP_WALL_LIMIT of wall time on a busy machine), then it abandons what is still
 running (the fit process is killed) and lists those swings "failed" ("abandoned ..."), so a signal
 ends a session in about STOP_GRACE whatever runs.
+
+The swing coach (station.diagnosis.coach; `coach` given): while a swing runs, `tick` sends its
+samples so far to the coach's own process every COACH_INTERVAL of sample time (the first once the
+swing is COACH_FIRST_S long); a request due while the previous one still runs is dropped, so the coach
+never queues up and never runs in the sample path. Its latest answer goes into the status line and
+to Rerun (Viz.log_coach); `finish` waits for a request still running (a stop abandons it).
 """
 from __future__ import annotations
 
@@ -65,9 +71,14 @@ STOP_GRACE = 1.2
 """[s] of the fit process's CPU time that fits may still use once a stop is requested (Ctrl-C,
 SIGTERM, SIGHUP): on an idle machine that is the wall time, and which fits finish does not depend on
 how busy the machine is ..."""
-STOP_WALL_LIMIT = 4.0
-"""[s] ... but a busy machine does not hold the stop up longer than this."""
+STOP_WALL_LIMIT = 1.8
+"""[s] ... but a busy machine does not hold the stop up longer than this (the goal: exit within 2 s
+of a signal; with 4 s here the exit took up to 3.05 s with both cores busy)."""
 WAIT_POLL = 0.05  # [s] how often a wait for fits checks for a stop request
+COACH_INTERVAL = 5.0
+"""[s] of sample time between the swing coach's requests (a request still running drops the next)."""
+COACH_FIRST_S = 10.0
+"""[s] the swing's length at its first coach request (a fit needs several periods; the yaw's is 7 s)."""
 
 
 class _SwingSamples:
@@ -109,6 +120,9 @@ class Pipeline:
     stop_event : once set, `finish` gives running fits STOP_GRACE [s] of CPU time more, then abandons them
     marks : sample times [s] of Enter presses the detector was given (kept for a fresh detector)
     source : the recording, for the `station fit` command a skipped or abandoned swing's entry names
+    coach : what runs the swing coach (submit_coach(series, rig, model, target) -> Future, abandon());
+        None: no coach (see the module docstring);  coach_target : its target relative sigma [%]
+        (default station.diagnosis.coach.TARGET_SIGMA)
     """
 
     def __init__(self, rig: Rig, writer: RecordingWriter | None, detector: SwingDetector, viz,
@@ -116,7 +130,7 @@ class Pipeline:
                  model: str | None = None, latency_log: list[float] | None = None,
                  diagnose: bool = False, *, fitter=None, max_waiting: int | None = None,
                  stop_event: threading.Event | None = None, marks: Iterable[float] = (),
-                 source: str | Path | None = None) -> None:
+                 source: str | Path | None = None, coach=None, coach_target: float | None = None) -> None:
         self.rig = rig
         self.writer = writer
         self.detector = detector
@@ -154,6 +168,15 @@ class Pipeline:
         self._wall_start = time.monotonic()
         self._rate_marks: deque[tuple[float, int]] = deque()
         self._header_printed = False
+        self.coach = coach
+        if coach_target is None:
+            from ..diagnosis.coach import TARGET_SIGMA
+            coach_target = TARGET_SIGMA
+        self.coach_target = float(coach_target)
+        self.coaching = None          # the coach's latest answer (a Coaching) for swing _coached
+        self._coached = -1
+        self._coach_future: tuple[int, Future] | None = None
+        self._coach_next: float | None = None   # sample time [s] of the next coach request
 
     # -- samples ---------------------------------------------------------------------------------
 
@@ -209,6 +232,7 @@ class Pipeline:
             t0 = event.t
             self._swing = _SwingSamples()
             self._swing_start = t0
+            self._coach_next = t0 + COACH_FIRST_S
             for r in self._recent:
                 if r[0] >= t0:
                     self._swing.append(r)
@@ -226,7 +250,7 @@ class Pipeline:
 
     def _end_swing(self, swing: Swing, discarded: bool) -> None:
         buf = self._swing if self._swing is not None else _SwingSamples()
-        self._swing = self._swing_start = None
+        self._swing = self._swing_start = self._coach_next = None
         k = self._swing_index
         self._swing_index += 1
         series = buf.series(swing.t_start, swing.t_end, {"swing": k})
@@ -270,11 +294,38 @@ class Pipeline:
         if self._viz_t and (force_viz or now >= self._viz_last + VIZ_INTERVAL):
             self.flush_viz(now)
         self.collect_fits()
+        if self.coach is not None:
+            self._coach_tick()
         if self.writer is not None and self.storage_error is None:
             try:
                 self.writer.flush_if_due()
             except StorageError as e:
                 self.storage_error = e
+
+    def _coach_tick(self) -> None:
+        """Take the coach's answer when it came; send the running swing's samples when a request is due
+        and the coach is free (else the request is dropped)."""
+        if self._coach_future is not None and self._coach_future[1].done():
+            k, future = self._coach_future
+            self._coach_future = None
+            try:
+                coaching = future.result()
+            except Exception:  # noqa: BLE001 - too little data yet, a diverging short fit: no advice
+                coaching = None
+            if coaching is not None:
+                if k >= self._coached:
+                    self.coaching, self._coached = coaching, k
+                self.viz.log_coach(coaching)
+        buf, t0 = self._swing, self._swing_start
+        if buf is None or t0 is None or self._coach_next is None or not len(buf) or buf.t[-1] < self._coach_next:
+            return
+        t_last = buf.t[-1]
+        self._coach_next = t_last + COACH_INTERVAL
+        if self._coach_future is not None:
+            return   # the coach is behind: this request is dropped
+        series = buf.series(t0, t_last, {"swing": self._swing_index})
+        self._coach_future = (self._swing_index,
+                              self.coach.submit_coach(series, self.rig, self.model, self.coach_target))
 
     def viz_wait(self, now: float) -> float:
         """How long the driver may sleep before samples are due in Rerun [s] (inf: none waiting)."""
@@ -360,8 +411,11 @@ class Pipeline:
             state += f", amplitude {det.amplitude:.4f} rad/s"
         if self._fits:
             state += f", fitting swing {self._fits[0][0]}"
+        coach = ""
+        if self.coaching is not None and self._coached == self._swing_index and self._swing is not None:
+            coach = "  " + self.coaching.text()
         return (f"samples {self.samples}  rate {rate:.1f}/s  {counts_text(counts)}  "
-                f"elapsed {now - self._wall_start:.1f} s  swing: {state}")
+                f"elapsed {now - self._wall_start:.1f} s  swing: {state}{coach}")
 
     def _fit_cpu(self) -> float | None:
         cpu = getattr(self.fitter, "cpu_seconds", None)
@@ -383,14 +437,40 @@ class Pipeline:
             self.status.message(f"stopping: the fit of {which} is abandoned (stop requested); "
                                 f"`station fit {self.source} --from T0 --to T1` fits it later")
         self.fitter.abandon()
+        self._abandon_coach()
+
+    def _abandon_coach(self) -> None:
+        if self.coach is not None and self._coach_future is not None:
+            self._coach_future = None
+            self.coach.abandon()
+
+    def _finish_coach(self) -> None:
+        """Wait for a coach request still running and log its answer (a stop abandons it)."""
+        if self.coach is None or self._coach_future is None:
+            return
+        future = self._coach_future[1]
+        while not future.done():
+            if self.stop_event is not None and self.stop_event.is_set():
+                self._abandon_coach()
+                return
+            try:
+                future.result(timeout=WAIT_POLL)
+            except FutureTimeout:
+                continue
+            except BaseException:  # noqa: BLE001 - handled by _coach_tick
+                break
+        self._coach_tick()
 
     def finish(self) -> None:
         """End a running swing (STOPPED), then wait for every fit and handle it (once stop_event is
         set, STOP_GRACE [s] at most: then the fits still running are abandoned)."""
+        if self.stop_event is not None and self.stop_event.is_set():
+            self._abandon_coach()   # a stop: the fits' grace gets the CPU
         for event in self.detector.finish():
             self._on_event(event)
-        self._swing = self._swing_start = None
+        self._swing = self._swing_start = self._coach_next = None
         self.flush_viz()
+        self._finish_coach()
         self.collect_fits(wait=True)
 
 

@@ -7,9 +7,13 @@ In every case the samples received are written (or, after a storage fault, count
 written), the recording is closed (counts of bad, lost and duplicate samples in its metadata), a
 swing still running is ended ("stopped") and fitted, and running fits are waited for; once a stop
 is requested, for STOP_GRACE seconds at most (then they are abandoned, and the entries say so).
+
+The swing coach (station.diagnosis.coach, in a process of its own: station.live.fitter.coach_worker)
+runs in both unless `coach` is False; `target_sigma` [%] is its target relative sigma.
 """
 from __future__ import annotations
 
+import math
 import queue
 import sys
 import threading
@@ -88,6 +92,21 @@ def _detector_options(options: DetectorOptions | None, swing_seconds: float | No
     return opts if swing_seconds is None else replace(opts, swing_seconds=float(swing_seconds))
 
 
+def _check_target(target_sigma: float | None) -> None:
+    if target_sigma is not None and not (math.isfinite(target_sigma) and target_sigma > 0):
+        raise StationError(f"target_sigma must be > 0 %, found {target_sigma}")
+
+
+def _coach(on: bool):
+    """The swing coach's worker (its own process, started now), or None."""
+    if not on:
+        return None
+    from .fitter import coach_worker
+    worker = coach_worker()
+    worker.prestart()
+    return worker
+
+
 class _Tolerant:
     """A text stream whose write failures (EIO once the terminal hung up, EPIPE) end its output
     instead of the session: what the session does matters more than what it prints."""
@@ -159,7 +178,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
              latency_log: list[float] | None = None,
              on_ready: Callable[[], None] | None = None,
              silence_timeout: float = SILENCE_TIMEOUT, diagnose: bool = False,
-             unique_name: bool = False) -> LiveSummary:
+             unique_name: bool = False, coach: bool = True, target_sigma: float | None = None) -> LiveSummary:
     """Record from a device, find swings, fit each as it ends; returns what happened.
 
     A device that sends nothing for silence_timeout [s] of wall time once samples came (or for
@@ -180,6 +199,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     stop_event : set it to stop (Ctrl-C, SIGTERM); enter_events : a queue, one item per Enter press
     latency_log : if a list, gets the delay [s] from each sample's read to its Rerun log call
     on_ready : called once the port is open and the recording created (a device may start then)
+    coach : run the swing coach;  target_sigma : its target relative sigma [%] (default
+        station.diagnosis.coach.TARGET_SIGMA)
     Raises DeviceError if the port cannot be opened, RecordingError if the file cannot be created.
     A storage fault while recording ends the run (STOP_STORAGE): summary.error says what the file
     holds, summary.exit_code is EXIT_STORAGE.
@@ -188,6 +209,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
 
     out_path = Path(out_path)
     opts = _detector_options(detector_options, swing_seconds)
+    _check_target(target_sigma)
     stop_event = stop_event or threading.Event()
     meta = {"driver": driver, "port": port_or_url, "source": "station record", **(metadata or {})}
     decoder = make_decoder(driver, rig.filter_delay)
@@ -224,7 +246,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     _warn_low_space(writer, status)
     pipe = Pipeline(rig, writer, SwingDetector(opts), viz, fits_out, status, result_stream,
                     model, latency_log, diagnose=diagnose, max_waiting=MAX_WAITING_FITS,
-                    stop_event=stop_event, source=out_path)
+                    stop_event=stop_event, source=out_path, coach=_coach(coach), coach_target=target_sigma)
     pipe.fitter.prestart()
     q: queue.Queue = queue.Queue()
     reader = Reader(port, decoder, on_batch=lambda arrived, samples: q.put((arrived, samples)),
@@ -339,7 +361,8 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
                marks: Iterable[float] | None = None, swing_seconds: float | None = None,
                detector_options: DetectorOptions | None = None, model: str | None = None,
                status_stream: IO[str] | None | str = "stderr", result_stream: IO[str] | None | str = "stdout",
-               stop_event: threading.Event | None = None, diagnose: bool = False) -> LiveSummary:
+               stop_event: threading.Event | None = None, diagnose: bool = False,
+               coach: bool = True, target_sigma: float | None = None) -> LiveSummary:
     """Run a recording's samples through the live pipeline; the same swings and fits as live.
 
     speed : times real time (2.0: twice as fast); None: as fast as possible
@@ -347,6 +370,8 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
         recording is ever replaced: RecordingError)
     marks : sample times [s] of Enter presses; None: those of the live run's .fits.json, if any
     swing_seconds : as given to the live run [s]
+    coach, target_sigma : as for run_live; a replay as fast as possible shows the coach's answers it
+        kept up with (a request due while one runs is dropped, as live)
     """
     path = Path(recording_path)
     if fits_out is not None:
@@ -357,6 +382,7 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
         live_fits = fits_path(path)
         marks = enter_marks(read_fits(live_fits)) if live_fits.exists() else []
     opts = _detector_options(detector_options, swing_seconds)
+    _check_target(target_sigma)
     if speed is not None and not speed > 0:
         raise StationError(f"replay: speed must be > 0 (times real time), found {speed}")
     stop_event = stop_event or threading.Event()
@@ -368,7 +394,8 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
     out = Path(fits_out) if fits_out is not None else None
     marks = list(marks)
     pipe = Pipeline(rec.rig, None, SwingDetector(opts, marks), viz, out, status, result_stream, model,
-                    diagnose=diagnose, stop_event=stop_event, marks=marks, source=path)
+                    diagnose=diagnose, stop_event=stop_event, marks=marks, source=path,
+                    coach=_coach(coach), coach_target=target_sigma)
     pipe.fitter.prestart()
     s = rec.series
     order = np.argsort(s.t, kind="stable")

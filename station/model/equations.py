@@ -170,12 +170,22 @@ def observe_sample(x, w, A, Minv, pos, R_l, c_mb, bias, R_o, g, qdd, ob, fb, y):
     fb[0] = R_o * qdd[0] + zm * qdd[3] - ym * qdd[2] + g * x[3]
     fb[1] = -R_l * qdd[1] + xm * qdd[2]
     fb[2] = -xm * qdd[3] - g
+    to_imu_axes(c_mb, bias, ob, fb, y)
+
+
+@numba.njit(cache=True)
+def to_imu_axes(c_mb, bias, omega, f, y):
+    """The last step of eq. (6), shared with the exact model: y = [C_MB omega_B; C_MB f_B] + bias.
+
+    c_mb (3, 3) F_B -> F_M; bias (6,) [rad/s, m/s^2]; omega (3,) body rates [rad/s] and f (3,)
+    specific force [m/s^2] in F_B; y (6,) filled in F_M.
+    """
     for i in range(3):
         acc_w = bias[i]
         acc_f = bias[3 + i]
         for j in range(3):
-            acc_w += c_mb[i, j] * ob[j]
-            acc_f += c_mb[i, j] * fb[j]
+            acc_w += c_mb[i, j] * omega[j]
+            acc_f += c_mb[i, j] * f[j]
         y[i] = acc_w
         y[3 + i] = acc_f
 

@@ -40,7 +40,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .equations import _law
+from .equations import _law, to_imu_axes
 from .generated_exact import exact_dependent, exact_kinematics
 
 EXACT_PARAMETERS: tuple[str, ...] = ("R_o", "d", "r", "e", "g", "Ix_m", "Iy_m", "Iz_m", "Ixy_m", "Ixz_m", "Iyz_m",
@@ -359,14 +359,7 @@ def imu_at(x, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y):
     for i in range(3):
         for j in range(3):
             fb[i] += R[j, i] * aI[j]
-    for i in range(3):
-        acc_w = bias[i]
-        acc_f = bias[3 + i]
-        for j in range(3):
-            acc_w += c_mb[i, j] * w[j]
-            acc_f += c_mb[i, j] * fb[j]
-        y[i] = acc_w
-        y[3 + i] = acc_f
+    to_imu_axes(c_mb, bias, w, fb, y)
 
 
 @numba.njit(cache=True)
