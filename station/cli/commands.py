@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from ..errors import StationError
+from .common import read_whole, recording_path, write_new_file
 from .live import _rerun_options
 from .main import RECORDINGS, cli
 
@@ -16,14 +17,7 @@ def _progress(it) -> None:
     click.echo(f"  iteration: cost {it.cost:.6g}, largest step {it.step:.3g} sigma", err=True)
 
 
-def _recording_path(path: str) -> Path:
-    from ..io.recording import latest_recording
-    if path == "latest":
-        return latest_recording(RECORDINGS)
-    p = Path(path)
-    if not p.exists():
-        raise StationError(f"{p}: no such recording")
-    return p
+_recording_path = recording_path
 
 
 _PARTIAL = click.option("--partial", is_flag=True,
@@ -57,17 +51,7 @@ def _refuse_breaks(rec, selected) -> None:
                                "choose --from/--to within one part, or --swing K")
 
 
-def _read_whole(path: str, partial: bool):
-    """The recording at path; StationError if only a part of it could be read, unless partial."""
-    from ..io.recording import read_recording
-    rec = read_recording(_recording_path(path))
-    for note in rec.notes:
-        click.echo(f"note: {note}", err=True)
-    if rec.problem:
-        if not partial:
-            raise StationError(f"{rec.path}: {rec.problem}; --partial uses what was read")
-        click.echo(f"warning: {rec.path}: {rec.problem}; --partial: using what was read", err=True)
-    return rec
+_read_whole = read_whole
 
 
 @cli.command()
@@ -288,13 +272,7 @@ def _write_report(report_path, result, rig, budget, data, rec_path, table, every
     if table is None:
         table = fit_table(result, rig, everything=everything, budget=budget)
     text = fit_report_markdown(table, report_lines(data, result.model), f"Fit report: {rec_path}")
-    try:
-        with open(report_path, "x") as f:
-            f.write(text)
-    except FileExistsError:
-        raise StationError(f"{report_path}: exists already; never replaced (choose another file)") from None
-    except OSError as e:
-        raise StationError(f"{report_path}: cannot write the report: {e.strerror}") from None
+    write_new_file(report_path, text, "report")
     click.echo(f"wrote {report_path}", err=True)
 
 

@@ -9,22 +9,11 @@ from pathlib import Path
 import click
 
 from ..errors import StationError
+from .common import read_whole
 from .main import cli
 
 
-def _read(path: str, partial: bool):
-    from ..io.recording import read_recording
-    p = Path(path)
-    if not p.exists():
-        raise StationError(f"{p}: no such recording")
-    rec = read_recording(p)
-    for note in rec.notes:
-        click.echo(f"note: {note}", err=True)
-    if rec.problem:
-        if not partial:
-            raise StationError(f"{rec.path}: {rec.problem}; --partial uses what was read")
-        click.echo(f"warning: {rec.path}: {rec.problem}; --partial: using what was read", err=True)
-    return rec
+_read = read_whole
 
 
 def _attitude(meta: dict, key: str, where: str) -> float | None:

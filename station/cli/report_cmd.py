@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from ..errors import StationError
+from .common import write_new_file
 from .inertia import campaign_inputs
 from .main import cli
 
@@ -59,11 +60,5 @@ def report_cmd(recordings, out_path, rig_path, passes, remove_added_air, partial
                                nominal_deg=it.nominal_deg, rig=it.rig, series=rec.series, fit=res,
                                fit_json=fit_to_json(res, it.rig), residuals=diagnosis))
     text = html_report(inertia, setup, pages, created=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
-    try:
-        with open(out, "x", encoding="utf-8") as f:
-            f.write(text)
-    except FileExistsError:
-        raise StationError(f"{out}: exists already; never replaced (choose another file)") from None
-    except OSError as e:
-        raise StationError(f"{out}: cannot write the report: {e.strerror}") from None
+    write_new_file(out, text, "report")
     click.echo(f"wrote {out} ({len(text.encode('utf-8')) / 1e6:.1f} MB, {len(pages)} swing(s))", err=True)
