@@ -73,7 +73,7 @@ class Problem:
         except np.linalg.LinAlgError:
             raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
                            "(check the rig file's lengths and mass, and the data's units)") from None
-        if not (np.all(np.isfinite(y0)) and (S is None or np.all(np.isfinite(S)))):
+        if not (np.all(np.isfinite(y0)) and (S is None or _finite(S))):
             raise FitError("the model's response became non-finite: the fit diverged "
                            "(check the rig file's lengths and mass, and the data's units)")
         return y0, S
@@ -94,12 +94,40 @@ class Problem:
         return float(0.5 * np.sum(self.n_ch[ok] * np.log(np.maximum(R[ok], 1e-300))))
 
 
-def information(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray):
+CHUNK_SAMPLES = 4096
+"""Samples per block where a product over every sample is accumulated (information, influence):
+large enough for BLAS, small enough that no temporary of the whole record's size is made."""
+
+
+def _finite(S: np.ndarray, chunk: int = CHUNK_SAMPLES) -> bool:
+    """Whether every sensitivity (n, N, 6) is finite, a block of samples at a time (no mask of S's size)."""
+    return all(bool(np.isfinite(S[:, a:a + chunk]).all()) for a in range(0, S.shape[1], chunk))
+
+
+def information(S: np.ndarray, v: np.ndarray, R: np.ndarray, mask: np.ndarray, chunk: int = CHUNK_SAMPLES):
     """Information matrix Mi (n, n) and gradient g (n,) of J for sensitivities S (n,N,6), residuals
-    v (N,6), noise variances R (6,):  Mi = sum_j S_j^T S_j / R_j,  g = sum_j S_j^T v_j / R_j."""
+    v (N,6), noise variances R (6,):  Mi = sum_j S_j^T S_j / R_j,  g = sum_j S_j^T v_j / R_j.
+
+    The sums run over blocks of `chunk` samples, so the weighted copy of S is one block's, never the
+    whole record's (the result is the same to rounding)."""
     ok = np.isfinite(R)
     w = np.where(ok, 1.0 / np.sqrt(np.where(ok, R, 1.0)), 0.0)
-    Sw = (S * (mask * w)[None]).reshape(S.shape[0], -1)
-    Mi = Sw @ Sw.T
-    g = Sw @ (v * w).ravel()
+    n, N = S.shape[0], S.shape[1]
+    Mi = np.zeros((n, n))
+    g = np.zeros(n)
+    for a in range(0, N, chunk):
+        b = min(a + chunk, N)
+        Sw = (S[:, a:b] * (mask[a:b] * w)[None]).reshape(n, -1)
+        Mi += Sw @ Sw.T
+        g += Sw @ (v[a:b] * w).ravel()
     return Mi, g
+
+
+def influence(S: np.ndarray, mask: np.ndarray, chunk: int = CHUNK_SAMPLES) -> np.ndarray:
+    """Each parameter's influence on the present outputs, sqrt(sum S_k^2) over present samples (n,)
+    (zero: the parameter does not affect the measured outputs)."""
+    total = np.zeros(S.shape[0])
+    for a in range(0, S.shape[1], chunk):
+        b = min(a + chunk, S.shape[1])
+        total += (S[:, a:b] ** 2 * mask[None, a:b]).sum(axis=(1, 2))
+    return np.sqrt(total)

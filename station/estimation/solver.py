@@ -88,7 +88,7 @@ import numpy as np
 from ..errors import FitError
 from ..params import EXCLUDED, ParameterSet
 from .identifiability import DroppedDirection, HeldDirection
-from .problem import Problem, information
+from .problem import Problem, influence, information
 from .result import Iteration
 
 
@@ -153,6 +153,8 @@ class SwingTerm:
         y0, S_local = self.prob.evaluate(vals, lfree, sens)
         if not sens:
             return y0, None
+        if [self.to_global[n] for n in lfree] == free:
+            return y0, S_local  # every free parameter is this swing's, in order: no padded copy
         S = np.zeros((len(free),) + y0.shape)
         for k, n in enumerate(lfree):
             S[free.index(self.to_global[n])] = S_local[k]
@@ -272,7 +274,7 @@ def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: 
     return found
 
 
-def coloured_middle(S, v, R, mask):
+def coloured_middle(S, v, R, mask, rows: int = 4):
     """Middle term sum_j (1/R_j^2) S_j^T T(rho_j) S_j of the coloured-residual covariance
     Cov_c = Mi^+ [middle] Mi^+ (Morelli & Klein), via FFT convolutions.
 
@@ -281,6 +283,7 @@ def coloured_middle(S, v, R, mask):
     (1 - |k|/(L+1)), which keep the correction positive semi-definite. Summing every lag of the
     sample autocorrelation instead gives sum_k rho(k) = (sum v)^2 / N, near zero once biases are
     fitted, and a corrected bound smaller than the Cramer-Rao bound even for white residuals.
+    rows : parameters transformed at a time (bounds the temporaries, not the result)
     """
     n = S.shape[0]
     mid = np.zeros((n, n))
@@ -301,8 +304,11 @@ def coloured_middle(S, v, R, mask):
         kern = np.concatenate([acf[::-1], acf[1:]])  # lags -L..L
         Sj = S[:, :, j] * mask[None, :, j]
         m = 1 << int(np.ceil(np.log2(N + 2 * L + 1)))
-        TS = np.fft.irfft(np.fft.rfft(Sj, m, axis=1) * np.fft.rfft(kern, m)[None], m, axis=1)[:, L:L + N]
-        mid += (Sj @ TS.T) / R[j] ** 2
+        fk = np.fft.rfft(kern, m)[None]
+        # a few rows at a time: the transforms are m / N times the record's size each
+        for a in range(0, n, rows):
+            TS = np.fft.irfft(np.fft.rfft(Sj[a:a + rows], m, axis=1) * fk, m, axis=1)[:, L:L + N]
+            mid[:, a:a + rows] += (Sj @ TS.T) / R[j] ** 2
     return 0.5 * (mid + mid.T)
 
 
@@ -331,8 +337,8 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     vals = gps.values()
     ys, Ss = evaluate_all(vals)
     # parameters that do not affect the outputs leave the fit, by name
-    influence = sum(np.sqrt((S ** 2 * sw.prob.mask[None]).sum(axis=(1, 2))) for sw, S in zip(swings, Ss))
-    unaffected = tuple(n for n, s in zip(free, influence) if not np.isfinite(s) or s == 0.0)
+    effect = sum(influence(S, sw.prob.mask) for sw, S in zip(swings, Ss))
+    unaffected = tuple(n for n, s in zip(free, effect) if not np.isfinite(s) or s == 0.0)
     if unaffected:
         for n in unaffected:
             gps = gps.with_status(n, EXCLUDED, "does not affect the measured outputs")
@@ -402,6 +408,8 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
                 trial.update(zip(free, p_new.tolist()))
                 # the full Gauss-Newton step is nearly always taken: evaluate it with its sensitivities
                 with_sens = k == 0
+                if with_sens:
+                    Ss = S_try = None  # Mi and g hold what the step needs: two records' S never live at once
                 try:
                     y_try, S_try = evaluate_all(trial, sens=with_sens)
                 except FitError:
@@ -445,6 +453,8 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         creeping = creeping + 1 if _creeping(0.5 * decrement, dJ, step, opts) else 0
 
     gps = gps.with_values(vals)
+    if Ss is None:  # no step was accepted after the sensitivities were let go: the same S again
+        ys, Ss = evaluate_all(vals)
     Mi, _ = info(Ss, vs)
     cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold), free)
     mid = sum(coloured_middle(S, v, sw.prob.noise_var(v), sw.prob.mask) for sw, S, v in zip(swings, Ss, vs))

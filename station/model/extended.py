@@ -26,13 +26,20 @@ from ..errors import StationError
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
 from . import forcing
-from .contract import batch
+from .contract import batch, complex_step_batch
 from .equations import DAMPING, DYNAMICS, STRUCTURE, observe
 from .exact import TAU_EPS, arm_ratios
 from .linear import LinearModel
 from .propagate import Grid, propagate
 
 KINDS = ("structure", "forcing", "output", "timing", "status")
+
+STEP_BYTES = 32e6
+"""Memory for the complex-step temporaries of `ExtendedModel.sensitivities` [bytes]: each member of
+the batch of 1 + n holds its trajectory and outputs over the whole record (MEMBER_BYTES per sample),
+so a long record's batch is taken a few members at a time (a short one's in one go). Every member's
+arithmetic is its own: the result does not depend on the grouping."""
+MEMBER_BYTES = 450  # complex states (8) and forces (4) on the grid, outputs (6), per sample [bytes]
 
 
 def _p(name, value, unit, description, status="free", reason="", bounds=(-np.inf, np.inf)):
@@ -191,7 +198,10 @@ class ExtendedModel(LinearModel):
             y = np.concatenate([yg[..., :3], ya[..., 3:]], -1)
         else:
             node = grid.nodes(t)
-            if node is not None:
+            if node is not None and node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
+                # consecutive nodes (uniform sampling at the grid step): views, not copies
+                x, n_at = xs[:, node[0]:node[0] + node.size], ws[:, node[0]:node[0] + node.size]
+            elif node is not None:
                 x, n_at = xs[:, node], ws[:, node]   # the forces at the nodes are the propagation's
             else:
                 xs, ws = xs[member], ws[member]
@@ -220,10 +230,24 @@ class ExtendedModel(LinearModel):
         return LinearModel()
 
     def sensitivities(self, values, free, t, rig, grid=None):
+        """The contract's complex step (station.model.contract), a group of members at a time (STEP_BYTES):
+        outputs y0 (N, 6) and S (len(free), N, 6), S[k] = Im y(p + i h_k e_k) / h_k."""
         if not self._general:
             return super().sensitivities(values, free, t, rig, grid)
-        from .contract import Variant
-        return Variant.sensitivities(self, values, free, t, rig, grid)
+        grid = grid or Grid.for_times(t)
+        v, h = complex_step_batch(values, list(free))
+        S = np.empty((len(free), t.size, 6))
+        y0 = None
+        group = max(1, int(STEP_BYTES // (MEMBER_BYTES * max(t.size, grid.n_steps + 1))))
+        for a in range(0, 1 + len(free), group):
+            y = self.outputs({k: x[a:a + group] for k, x in v.items()}, t, rig, grid)
+            for i in range(y.shape[0]):
+                if a + i == 0:
+                    y0 = np.real(y[0]).copy()
+                else:
+                    S[a + i - 1] = np.imag(y[i]) / h[a + i - 1]
+            del y
+        return y0, S
 
     def trajectory(self, values, rig):
         if self._general:

@@ -216,7 +216,11 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
                       int(grid.n_steps), xs, ws, dxs, dws)
 
     node = grid.nodes(t)
-    if node is not None:
+    if node is not None and node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
+        # consecutive nodes (uniform sampling at the grid step): views of the tangent, not copies
+        x, dx = xs[node[0]:node[0] + node.size], dxs[node[0]:node[0] + node.size]
+        del dws
+    elif node is not None:
         x, dx = xs[node], dxs[node]
     else:
         # off the grid: the Hermite step of LinearModel.outputs, with the tangent of eq. (5)
