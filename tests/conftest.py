@@ -6,6 +6,8 @@ import functools
 import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -65,3 +67,24 @@ def station_recorder(url: str, out: Path, *extra: str):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 30.0,
+                     count: int | None = None) -> tuple[float, float]:
+    """Poll a growing recording until it spans `seconds` of samples (or holds `count`) while the
+    recorder `proc` runs; (wall time [s, monotonic], its last sample time [s])."""
+    from station.errors import RecordingError
+    from station.io.recording import read_recording
+    tick = threading.Event()
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        try:
+            rec = read_recording(out)
+            n = len(rec.series)
+            if n and (n == count if count is not None else rec.series.t[-1] - rec.series.t[0] >= seconds):
+                return time.monotonic(), float(rec.series.t[-1])
+        except RecordingError:
+            pass   # not created yet, or killed before its metadata
+        tick.wait(0.1)   # the file is polled: it has no event to wait on
+    pytest.fail(f"{out} did not reach {seconds} s of samples within {timeout} s")

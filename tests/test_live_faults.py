@@ -20,12 +20,11 @@ from drivers.ptydevice import PtyDevice
 from drivers.sim import SimOptions, build_device
 from station.io import results as results_io
 from station.cli import cli as standalone_cli
-from station.errors import RecordingError
 from station.live.session import EXIT_DEVICE_GONE, STOP_DEVICE, STOP_SECONDS, run_live
 from station.io.recording import read_recording
 from station.io.presets import load_preset
 from station.io.presets import simulate_preset
-from conftest import station_recorder
+from conftest import station_recorder, wait_for_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -117,20 +116,9 @@ def test_run_live_reports_the_vanished_device_in_its_summary(tmp_path):
 _recorder = station_recorder
 
 
-def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 30.0):
-    """Read the growing recording until it spans `seconds` of samples; (wall time, last t)."""
-    tick = threading.Event()
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read().decode()
-        try:
-            rec = read_recording(out)
-            if len(rec.series) and rec.series.t[-1] - rec.series.t[0] >= seconds:
-                return time.monotonic(), float(rec.series.t[-1])
-        except RecordingError:
-            pass   # not created yet, or killed before its metadata
-        tick.wait(0.1)   # the file is polled: it has no event to wait on
-    pytest.fail(f"{out} did not reach {seconds} s of samples within {timeout} s")
+def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 30.0,
+                      count: int | None = None) -> tuple[float, float]:
+    return wait_for_samples(out, seconds, proc, timeout, count)
 
 
 def test_kill_9_leaves_every_sample_but_the_last_second(tmp_path):

@@ -15,11 +15,10 @@ import pytest
 
 from drivers.lineproto import LineDecoder
 from drivers.sim import SimOptions, build_device
-from station.errors import RecordingError
 from station.io.presets import simulate_preset
 from station.io import results as results_io
 from station.io.recording import read_recording
-from conftest import station_recorder
+from conftest import station_recorder, wait_for_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 EXIT_MARGIN = 5.0   # [s] the acceptance is 2 s; tests run under load, the bench reports the real figure
@@ -35,28 +34,14 @@ _recorder = station_recorder
 
 
 def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout: float = 60.0,
-                      count: int | None = None) -> float:
-    """Poll the growing recording until it spans `seconds` of samples (or holds `count`); its last
-    sample time [s]."""
-    tick = threading.Event()
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read().decode()
-        try:
-            rec = read_recording(out)
-            n = len(rec.series)
-            if n and (n == count if count is not None else rec.series.t[-1] - rec.series.t[0] >= seconds):
-                return float(rec.series.t[-1])
-        except RecordingError:
-            pass
-        tick.wait(0.1)   # the file has no event to wait on
-    pytest.fail(f"{out} did not reach {seconds} s of samples within {timeout} s")
+                      count: int | None = None) -> tuple[float, float]:
+    return wait_for_samples(out, seconds, proc, timeout, count)
 
 
 def test_sighup_finishes_the_file_prints_the_counts_and_fits_the_swing(tmp_path):
     out = tmp_path / "hup.mcap"
     with _recorder("sim://beaver?speed=4&seed=6&seconds=60", out) as proc:
-        t_seen = _wait_for_samples(out, 12.0, proc)
+        _, t_seen = _wait_for_samples(out, 12.0, proc)
         proc.send_signal(signal.SIGHUP)
         stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 0, stderr.decode()
