@@ -1,15 +1,19 @@
-"""Benchmark: one complete fit of a 30 s Beaver swing from the rig's start values.
+"""Benchmark: one complete fit of a 30 s Beaver swing from the rig's start values, idle and busy.
 
 Prints the median wall time of station.estimation.fit (modified Gauss-Newton, exact
 tangent-linear sensitivities) beside a baseline fit of the same model, data and start values with
 scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobian '2-point'),
-and their ratio. Goal: at most 0.3 s, at least 10 times faster than the baseline.
+and their ratio, first with the machine as it is, then with a CPU hog it starts itself (one busy
+process per core but one: the other core busy, as in the live station). Prints the machine, the
+BLAS and kernel threads and the load average beside every figure. Goals (issue 9): the station's
+fit at most 15 ms median idle and busy, at least 15x the baseline in the same run.
 
-    python bench/fit_speed.py [--repeat N]
+    python bench/fit_speed.py [--repeat N] [--no-busy] [--model NAME]
 """
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import platform
 import statistics
@@ -58,37 +62,69 @@ def baseline(series, rig):
     return dict(zip(free, sol * scale)), res.nfev
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=15)
-    args = ap.parse_args()
-    rig = load_preset("beaver")
-    truth = preset_truth("beaver")
-    series = simulate(rig, truth, seed=1, seconds=30.0)
-    fit(series, rig)  # compile and cache the numba kernel once
+def _hog(stop) -> None:
+    """A CPU hog: spins until `stop` is set."""
+    x = 0
+    while not stop.is_set():
+        for _ in range(100_000):
+            x += 1
+
+
+def run(series, rig, repeat: int, model: str) -> tuple[float, float, object, dict, int]:
+    """Median wall times [s] of the station's fit and of the baseline, the last result and estimates."""
     times = []
-    for _ in range(args.repeat):
+    for _ in range(repeat):
         t0 = time.perf_counter()
-        result = fit(series, rig)
+        result = fit(series, rig, model=model)
         times.append(time.perf_counter() - t0)
-    t_fit = statistics.median(times)
     times_b = []
-    for _ in range(max(3, args.repeat // 2)):
+    for _ in range(max(3, repeat // 5)):
         t0 = time.perf_counter()
         est_b, nfev = baseline(series, rig)
         times_b.append(time.perf_counter() - t0)
-    t_base = statistics.median(times_b)
+    return statistics.median(times), statistics.median(times_b), result, est_b, nfev
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=15)
+    ap.add_argument("--no-busy", action="store_true", help="skip the run beside the CPU hog")
+    ap.add_argument("--model", default="linear", help="the station's model (the baseline fits the linear one)")
+    args = ap.parse_args()
+    from threadpoolctl import threadpool_info
+    import numba
+    rig = load_preset("beaver")
+    truth = preset_truth("beaver")
+    series = simulate(rig, truth, seed=1, seconds=30.0)
+    fit(series, rig, model=args.model)  # compile and cache the numba kernels once
+    blas = sorted({i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"})
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
-          f"{platform.python_version()}, numpy {np.__version__}")
-    print(f"swing: 30 s Beaver, {len(series)} samples, {len(result.sigma)} free parameters")
-    print(f"station fit (Gauss-Newton, tangent-linear sensitivities): median {t_fit:.3f} s over {args.repeat} runs, "
-          f"{result.iterations} iterations, converged={result.converged}")
-    print(f"baseline least_squares (TRF, 2-point FD): median {t_base:.3f} s over {len(times_b)} runs, "
-          f"{nfev} residual evaluations in its last pass")
-    for n in ("r", "Iy_B", "Iz_B"):
-        print(f"  {n:5s} station {result.params[n].value:.6g}  baseline {est_b[n]:.6g}  "
-              f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
-    print(f"ratio baseline/station: {t_base / t_fit:.1f}x  (goal: station <= 0.3 s and >= 10x)")
+          f"{platform.python_version()}, numpy {np.__version__}; BLAS threads {blas}, kernel threads "
+          f"{numba.get_num_threads()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    cases = [("idle", 0)] + ([] if args.no_busy else [("busy", max(1, (os.cpu_count() or 2) - 1))])
+    for label, hogs in cases:
+        stop = multiprocessing.Event()
+        procs = [multiprocessing.Process(target=_hog, args=(stop,), daemon=True) for _ in range(hogs)]
+        for p in procs:
+            p.start()
+        time.sleep(0.5 if hogs else 0.0)
+        try:
+            t_fit, t_base, result, est_b, nfev = run(series, rig, args.repeat, args.model)
+            load = os.getloadavg()[0]
+        finally:
+            stop.set()
+            for p in procs:
+                p.join()
+        print(f"[{label}: {hogs} CPU hog(s), load average {load:.2f}] swing: 30 s Beaver, {len(series)} samples, "
+              f"{len(result.sigma)} free parameters, model {result.model}")
+        print(f"  station fit (Gauss-Newton, exact sensitivities): median {t_fit * 1e3:.1f} ms over "
+              f"{args.repeat} runs, {result.iterations} iterations, converged={result.converged}  (goal <= 15 ms)")
+        print(f"  baseline least_squares (TRF, 2-point FD): median {t_base * 1e3:.0f} ms, {nfev} residual "
+              f"evaluations in its last pass")
+        for n in ("r", "Iy_B", "Iz_B"):
+            print(f"    {n:5s} station {result.params[n].value:.6g}  baseline {est_b[n]:.6g}  "
+                  f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
+        print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x)")
 
 
 if __name__ == "__main__":

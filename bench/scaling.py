@@ -2,11 +2,12 @@
 
 Each size runs in a fresh subprocess (so one size's allocations cannot hide another's), which
 simulates the Beaver swing (the linear physics, cached under --cache), compiles the kernels on a
-short fit, then fits the swing once timed and once under tracemalloc:
+short fit, then fits the swing once, timed, with its peak memory:
 
-    peak traced [MB]   the largest memory numpy and Python held during the fit, above what was
-                       held before it (tracemalloc; independent of the machine's load)
-    peak RSS [MB]      the process's peak resident set (resource.getrusage), for the base
+    peak [MB]          the fit's peak resident set above what the process held before it (VmHWM
+                       reset through /proc/self/clear_refs after the kernels are loaded: it counts
+                       the compiled kernels' own arrays too, which tracemalloc does not see)
+    base [MB]          what the process held before the fit (interpreter, libraries, kernels)
 
 The slopes are least-squares lines through the sizes: memory [KB per sample] and time [s per
 sample] against the samples fitted, and time [s per swing] against the swings of a joint fit.
@@ -53,23 +54,37 @@ def swing(seed):
     return ImuSeries(t=s.t, y=s.y)
 
 data = [(swing(k + 1), rig) for k in range(swings)]
-fit(swing(1) if seconds <= 30 else ImuSeries(t=data[0][0].t[:int(20 * rate)], y=data[0][0].y[:int(20 * rate)]),
-    rig, model=model)  # compile / load the kernels
+# compile / load the kernels on a short record (every k-th sample of the first 30 s: at most 600
+# samples), so that the fit measured next starts from a small heap
+k = max(1, int(round(rate / 20.0)))
+n30 = int(min(30.0, seconds) * rate)
+fit(ImuSeries(t=data[0][0].t[:n30:k], y=data[0][0].y[:n30:k]), rig, model=model)
 
 def run():
     return fit(data[0][0], rig, model=model) if swings == 1 else fit_joint(data, model)
 
+def status(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
+    return 0
+
+# the peak resident set of the fit above what the process held before it: VmHWM reset (clear_refs
+# 5, Linux) after the kernels are loaded; resident memory counts what tracemalloc cannot see (the
+# compiled kernels' own arrays) and costs the fit nothing (tracemalloc slows it several times)
+try:
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    reset = True
+except OSError:
+    reset = False
+base = status("VmRSS")
 t0 = time.perf_counter(); c0 = time.process_time()
 res = run()
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-tracemalloc.start()
-before = tracemalloc.get_traced_memory()[0]
-tracemalloc.reset_peak()
-res = run()
-peak = tracemalloc.get_traced_memory()[1] - before
-tracemalloc.stop()
+peak = status("VmHWM") - base if reset else float("nan")
 first = res if swings == 1 else res[0]
-print(json.dumps(dict(samples=sum(len(s) for s, _ in data), wall=wall, cpu=cpu, peak=peak,
+print(json.dumps(dict(samples=sum(len(s) for s, _ in data), wall=wall, cpu=cpu, peak=peak, base=base,
                       rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
                       free=len(first.sigma), iterations=first.iterations, load=os.getloadavg()[0])))
 """.replace("import json, resource", "import json, os, resource")
@@ -101,13 +116,17 @@ def main() -> None:
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    threads = {k: os.environ.get(k, "unset") for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    import numba
+    import station.model  # noqa: F401 - the station's thread limits, as in the children
+    from threadpoolctl import threadpool_info
+    threads = {"BLAS": sorted({i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"}),
+               "kernels": numba.get_num_threads()}
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}; threads {threads}")
     print(f"date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model {args.model}; load average "
           f"{os.getloadavg()[0]:.2f} at start")
     print(f"{'length':>8} {'rate':>7} {'samples':>8} {'free':>5} {'iter':>5} {'wall':>8} {'cpu':>8} "
-          f"{'peak traced':>12} {'per sample':>11} {'peak RSS':>9} {'load':>5}")
+          f"{'peak':>10} {'per sample':>11} {'base':>7} {'load':>5}")
     rows = []
     for rate in (float(r) for r in args.rates.split(",") if r):
         for seconds in (float(s) for s in args.seconds.split(",") if s):
@@ -118,7 +137,7 @@ def main() -> None:
             rows.append(r)
             print(f"{seconds:7g}s {rate:5g}Hz {r['samples']:8d} {r['free']:5d} {r['iterations']:5d} "
                   f"{r['wall']:7.2f}s {r['cpu']:7.2f}s {r['peak'] / 1e6:10.1f}MB "
-                  f"{r['peak'] / r['samples'] / 1e3:8.2f}KB {r['rss'] / 1e6:7.0f}MB {r['load']:5.2f}", flush=True)
+                  f"{r['peak'] / r['samples'] / 1e3:8.2f}KB {r['base'] / 1e6:5.0f}MB {r['load']:5.2f}", flush=True)
     if len(rows) >= 2:
         n = [r["samples"] for r in rows]
         a_m, b_m = slope(n, [r["peak"] for r in rows])
@@ -139,7 +158,7 @@ def main() -> None:
             r = measure(args.model, 30.0, 20.0, k, cache)
             jrows.append((k, r))
             print(f"  {k:3d} swings {r['samples']:7d} samples  wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  "
-                  f"peak traced {r['peak'] / 1e6:8.1f} MB  load {r['load']:.2f}", flush=True)
+                  f"peak {r['peak'] / 1e6:8.1f} MB  load {r['load']:.2f}", flush=True)
         if len(jrows) >= 2:
             _, b = slope([k for k, _ in jrows], [r["cpu"] for _, r in jrows])
             lk = np.log([k for k, _ in jrows])

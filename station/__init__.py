@@ -5,6 +5,8 @@ __version__ = "0.1.0"
 
 from ._runtime import configure as _configure_cache
 from ._runtime import limit_blas as _limit_blas
+from ._runtime import limit_kernel_threads as _limit_kernel_threads
 
 _configure_cache()
 _limit_blas()
+_limit_kernel_threads()

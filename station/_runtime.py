@@ -6,6 +6,14 @@ took 46 ms instead of 1 ms on this project's 2-core machine, and far worse with 
 busy. So the station limits BLAS to STATION_BLAS_THREADS threads (default 1) through threadpoolctl,
 process-wide, when it is imported.
 
+Kernel threads. The propagation and output kernels run their batch members in parallel (numba
+prange) on numba's default thread count (the cores). Unlike BLAS's, these threads pay off even
+with the other core busy: bench/fit_speed.py on this project's 2-core machine (2026-12-18), the
+30 s Beaver fit with one kernel thread / with two: linear model 61 / 44 ms idle, 75 / 67 ms beside
+a CPU hog; linear+nonlinear-kinematics 1.88 / 1.45 s idle, 2.23 / 1.85 s beside the hog. So they
+are left as they are; STATION_KERNEL_THREADS=N limits them (a user's NUMBA_NUM_THREADS wins), and
+the benchmarks print the count.
+
 Kernel cache. A directory keyed by the compiled sources' content. A cache that cannot be written
 (disk full, a file-size limit, a read-only directory) costs a compile in the next process, never the
 fit: numba raises the write's OSError out of the compile, so `tolerate_cache_faults` drops it.
@@ -61,6 +69,24 @@ def limit_blas() -> None:
         os.environ.setdefault(var, str(n))
     from threadpoolctl import threadpool_limits
     threadpool_limits(n, user_api="blas")
+
+
+def limit_kernel_threads() -> int | None:
+    """Limit numba's parallel kernels to STATION_KERNEL_THREADS threads if set (before numba loads:
+    NUMBA_NUM_THREADS, unless the user set it; after: numba.set_num_threads as well). Returns the
+    limit, or None (numba's default)."""
+    try:
+        n = max(int(os.environ["STATION_KERNEL_THREADS"]), 1)
+    except (KeyError, ValueError):
+        return None
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(n))
+    if "numba" in sys.modules:
+        numba = sys.modules["numba"]
+        try:
+            numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+        except (ValueError, AttributeError):
+            pass
+    return n
 
 
 def configure() -> str | None:

@@ -88,3 +88,17 @@ def wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout:
             pass   # not created yet, or killed before its metadata
         tick.wait(0.1)   # the file is polled: it has no event to wait on
     pytest.fail(f"{out} did not reach {seconds} s of samples within {timeout} s")
+
+
+def assert_last_swing_fitted_or_abandoned(entry: dict, stdout: bytes, stderr: bytes) -> str:
+    """The swing in progress at a stop is fitted within the stop's time limit or abandoned and said
+    so (issue 8, item 3): which of the two depends on the machine's load, so a test of a stop
+    accepts either and checks that each is reported as it must be. Returns "fitted" or "abandoned"."""
+    if entry["status"] == "fitted":
+        assert entry["reason"] == "stopped", entry
+        assert b"swing 0:" in stdout, stdout.decode()
+        return "fitted"
+    assert entry["status"] == "failed" and "abandoned" in entry["error"], entry
+    assert b"abandoned" in stdout + stderr, (stdout + stderr).decode()
+    assert b"station fit" in stdout + stderr, (stdout + stderr).decode()   # how to fit it later
+    return "abandoned"

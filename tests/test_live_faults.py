@@ -24,7 +24,7 @@ from station.live.session import EXIT_DEVICE_GONE, STOP_DEVICE, STOP_SECONDS, ru
 from station.io.recording import read_recording
 from station.io.presets import load_preset
 from station.io.presets import simulate_preset
-from conftest import station_recorder, wait_for_samples
+from conftest import assert_last_swing_fitted_or_abandoned, station_recorder, wait_for_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -143,7 +143,7 @@ def test_kill_9_leaves_every_sample_but_the_last_second(tmp_path):
     assert fixed.complete and len(fixed.series) == len(rec.series)
 
 
-def test_sigterm_finishes_the_file_and_the_fit_and_exits_0(tmp_path):
+def test_sigterm_finishes_the_file_fits_or_abandons_the_swing_and_exits_0(tmp_path):
     url = "sim://beaver?speed=4&seed=6&seconds=60"
     out = tmp_path / "term.mcap"
     with _recorder(url, out) as proc:
@@ -157,8 +157,7 @@ def test_sigterm_finishes_the_file_and_the_fit_and_exits_0(tmp_path):
     assert_prefix(rec, expected)
     assert rec.counts == {"bad": 0, "lost": 0, "duplicates": 0, "samples": len(rec.series)}
     [entry] = results_io.read_fits(results_io.fits_path(out))
-    assert entry["status"] == "fitted" and entry["reason"] == "stopped"
-    assert b"swing 0:" in stdout
+    assert_last_swing_fitted_or_abandoned(entry, stdout, stderr)
 
 
 def test_an_existing_recording_is_never_overwritten(tmp_path):

@@ -18,7 +18,7 @@ from drivers.sim import SimOptions, build_device
 from station.io.presets import simulate_preset
 from station.io import results as results_io
 from station.io.recording import read_recording
-from conftest import station_recorder, wait_for_samples
+from conftest import assert_last_swing_fitted_or_abandoned, station_recorder, wait_for_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 EXIT_MARGIN = 5.0   # [s] the acceptance is 2 s; tests run under load, the bench reports the real figure
@@ -38,7 +38,7 @@ def _wait_for_samples(out: Path, seconds: float, proc: subprocess.Popen, timeout
     return wait_for_samples(out, seconds, proc, timeout, count)
 
 
-def test_sighup_finishes_the_file_prints_the_counts_and_fits_the_swing(tmp_path):
+def test_sighup_finishes_the_file_prints_the_counts_and_fits_or_abandons_the_swing(tmp_path):
     out = tmp_path / "hup.mcap"
     with _recorder("sim://beaver?speed=4&seed=6&seconds=60", out) as proc:
         _, t_seen = _wait_for_samples(out, 12.0, proc)
@@ -50,8 +50,7 @@ def test_sighup_finishes_the_file_prints_the_counts_and_fits_the_swing(tmp_path)
     assert rec.counts["samples"] == len(rec.series)
     assert f"{len(rec.series)} samples (stopped)".encode() in stderr
     [entry] = results_io.read_fits(results_io.fits_path(out))
-    assert entry["status"] == "fitted" and entry["reason"] == "stopped"
-    assert b"swing 0:" in stdout
+    assert_last_swing_fitted_or_abandoned(entry, stdout, stderr)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

@@ -1,10 +1,13 @@
 """Memory of a fit: block-wise products equal the whole-record ones, and the memory per sample is bounded.
 
-The estimator's sums over samples (information matrix, gradient, the coloured-residual middle
-term) are taken a block at a time and the complex-step sensitivities a few members at a time, so
-that no temporary of (parameters x samples) complex size is made; these tests check that the
-pieces add up to the same numbers and that the peak memory traced during a fit grows with the
-record by at most a bound per sample (tracemalloc: independent of the machine's load).
+The estimator never holds the sensitivities of a long record: the trajectories are propagated in
+pieces (station.model.propagate.Propagation), the complex-step outputs and sensitivities come a
+block of samples at a time (Variant.sensitivity_blocks), the information matrix and gradient are
+summed from them as channel-wise moments (station.estimation.problem.Moments), and the
+coloured-residual middle term from a second pass with only the correlation length's history
+(coloured_middle_blocks). These tests check that the pieces add up to the same numbers (the
+propagation bit for bit) and that the peak memory traced during a fit grows with the record by at
+most a bound per sample (tracemalloc: independent of the machine's load).
 """
 from __future__ import annotations
 
@@ -16,21 +19,22 @@ import numpy as np
 import pytest
 
 from station.estimation import Problem, fit
+from station.estimation import problem as problem_module
 from station.estimation.problem import influence, information
-from station.estimation.solver import coloured_middle
-from station.estimation.start import start_parameters
+from station.estimation.solver import coloured_middle, coloured_middle_blocks
+from station.estimation.start import initial_state_lsq, start_parameters
 from station.io.presets import load_preset, preset_truth
-from station.model import extended, get_variant
-from station.model.contract import Variant
+from station.model import extended, get_variant, linear
+from station.model.contract import Variant, batch, complex_step_batch
 from station.series import ImuSeries
 from station.simulation import simulate
 
 MODEL = "linear+nonlinear-kinematics+arm-dynamics"  # the live recorder's default for the Beaver rig
 
-# Bound on the slope of a fit's peak traced memory against its samples [bytes per sample]. Measured
-# 2026-12-18 on the Beaver swing (26 free parameters): ~8.3-18 KB/sample before the block-wise sums,
-# ~3 KB after (1.25 KB of it the sensitivities S themselves, 26 x 6 float64). Issue 9's goal is 1 KB.
-BYTES_PER_SAMPLE = 4500
+# Bound on the slope of a fit's peak traced memory against its samples [bytes per sample]: issue 9's
+# goal. Measured on the Beaver swing (26 free parameters): 8.3-18 KB/sample with S over the record,
+# 11.4 KB after the block-wise sums; with the sensitivities in blocks (2026-12-18) see the test.
+BYTES_PER_SAMPLE = 1000
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +101,152 @@ def test_member_groups_give_the_single_batch_complex_step(evaluated, swing, monk
         assert _rel(Sg[k], S1[k]) < 1e-12, free[k]
 
 
+@pytest.mark.parametrize("block", [1, 37, 600])
+def test_outputs_in_pieces_are_the_outputs_at_once_bit_for_bit(evaluated, swing, block):
+    """Propagation resumed piece by piece does the same arithmetic in the same order as at once."""
+    model, prob, ps, free, y0, S = evaluated
+    rig, series = swing
+    v, _ = complex_step_batch(ps.values(), free[:5])
+    whole = model.outputs(batch(v), series.t, rig, prob.grid)
+    pieces = list(model.output_blocks(v, series.t, rig, prob.grid, block))
+    assert [a for a, _, _ in pieces] == list(range(0, len(series), block))
+    assert np.array_equal(np.concatenate([y for _, _, y in pieces], axis=1), whole)
+
+
+def test_outputs_in_pieces_on_a_grid_finer_than_the_samples(swing):
+    """10 Hz samples on the 0.05 s grid (every other node a sample): the same outputs in pieces."""
+    rig, series = swing
+    t, y = series.t[::2], series.y[::2]
+    model = get_variant(MODEL)
+    prob = Problem(model, ImuSeries(t=t, y=y), rig)
+    assert np.array_equal(prob.grid.nodes(t), 2 * np.arange(t.size))
+    ps = start_parameters(model, rig, ImuSeries(t=t, y=y), prob.grid)
+    v = batch(ps.values())
+    whole = model.outputs(v, t, rig, prob.grid)
+    pieces = model.output_blocks(v, t, rig, prob.grid, 17)
+    assert np.array_equal(np.concatenate([y for _, _, y in pieces], axis=1), whole)
+
+
+def test_sensitivity_blocks_are_the_complex_step(evaluated, swing):
+    model, prob, ps, free, y0, S = evaluated
+    rig, series = swing
+    blocks = list(model.sensitivity_blocks(ps.values(), free, series.t, rig, prob.grid, block=101))
+    assert len(blocks) == -(-len(series) // 101)
+    y1, S1 = Variant.sensitivities(model, ps.values(), free, series.t, rig, prob.grid)
+    assert np.array_equal(np.concatenate([y for _, _, y, _ in blocks]), y1)
+    assert np.array_equal(np.concatenate([s for *_, s in blocks], axis=1), S1)
+
+
+def test_moments_give_the_information_of_the_sensitivities(evaluated, monkeypatch):
+    """Problem.moments sums the blocks' moments: the information, gradient and influence of S."""
+    model, prob, ps, free, y0, S = evaluated
+    monkeypatch.setattr(extended, "STEP_BYTES", 50 * extended.MEMBER_BYTES * (1 + len(free)))  # 50-sample blocks
+    v = prob.residuals(y0)
+    R = prob.noise_var(v)
+    Mi, g = information(S, v, R, prob.mask)
+    y, mom = prob.moments(ps, free, retain=0)
+    assert mom.S is None
+    assert _rel(y, y0) < 1e-15
+    Mi2, g2 = mom.information(R)
+    assert _rel(Mi2, Mi) < 1e-12 and _rel(g2, g) < 1e-12
+    assert _rel(mom.influence(), influence(S, prob.mask)) < 1e-12
+    kept = prob.moments(ps, free)[1]
+    assert kept.S is not None and np.array_equal(kept.S, S)
+    sub = kept.subset([3, 0])
+    assert np.array_equal(sub.M[:, 0, 1], kept.M[:, 3, 0])
+    assert sub.S is kept.S and np.array_equal(sub.P @ np.arange(len(free)), [3.0, 0.0])
+
+
+@pytest.mark.parametrize("block", [1, 50, 600])
+def test_coloured_middle_in_blocks_equals_the_whole_record(evaluated, block):
+    """At the start values the residuals are strongly coloured (correlation length ~ N/4): the
+    banded sum with the kept history gives the FFT product over the whole record."""
+    model, prob, ps, free, y0, S = evaluated
+    v = prob.residuals(y0)
+    R = prob.noise_var(v)
+    whole = coloured_middle(S, v, R, prob.mask)
+    blocks = ((a, min(a + block, S.shape[1]), S[:, a:a + block]) for a in range(0, S.shape[1], block))
+    assert _rel(coloured_middle_blocks(blocks, S.shape[0], v, R, prob.mask), whole) < 1e-10
+
+
+def test_a_streamed_fit_is_the_fit(swing, monkeypatch):
+    """A fit whose record is too long to keep S (made so here: RETAIN_BYTES 0, 64-sample blocks)
+    gives the fit that keeps it, to the 1e-9 of the speed issue's contract, bounds included."""
+    rig, series = swing
+    ref = fit(series, rig, model=MODEL)
+    monkeypatch.setattr(problem_module, "RETAIN_BYTES", 0.0)
+    monkeypatch.setattr(extended, "STEP_BYTES", 64 * extended.MEMBER_BYTES * 40)
+    got = fit(series, rig, model=MODEL)
+    assert got.iterations == ref.iterations
+    for n in ref.sigma:
+        scale = ref.sigma[n]
+        assert abs(got.params[n].value - ref.params[n].value) <= 1e-9 * max(abs(ref.params[n].value), scale), n
+        assert abs(got.sigma[n] - scale) <= 1e-9 * scale, n
+        assert abs(got.sigma_corrected[n] - ref.sigma_corrected[n]) <= 1e-9 * ref.sigma_corrected[n], n
+
+
+def test_a_long_record_of_the_linear_model_by_complex_step_in_blocks(swing, monkeypatch):
+    """Beyond WHOLE_BYTES the linear model's sensitivities come by complex step a block at a time:
+    the tangent-linear ones to rounding (two exact derivatives of the same recursion)."""
+    rig, series = swing
+    model = get_variant("linear")
+    prob = Problem(model, series, rig)
+    ps = start_parameters(model, rig, series, prob.grid)
+    free = ps.free_names()
+    y_t, S_t = model.sensitivities(ps.values(), free, series.t, rig, prob.grid)
+    monkeypatch.setattr(linear, "WHOLE_BYTES", 0.0)
+    blocks = list(model.sensitivity_blocks(ps.values(), free, series.t, rig, prob.grid, block=128))
+    assert len(blocks) == 5
+    assert _rel(np.concatenate([y for _, _, y, _ in blocks]), y_t) < 1e-13
+    S_c = np.concatenate([s for *_, s in blocks], axis=1)
+    for k, n in enumerate(free):
+        assert _rel(S_c[k], S_t[k]) < 1e-9, n
+
+
+def test_start_least_squares_in_blocks_is_the_whole_record(swing, monkeypatch):
+    """The initial-state least squares from blocks (merged co-moments) gives the whole record's."""
+    rig, series = swing
+    model = get_variant(MODEL)
+    prob = Problem(model, series, rig)
+    ps = start_parameters(model, rig, series, prob.grid)
+    whole = initial_state_lsq(model, ps, series, rig, prob.grid)
+    monkeypatch.setattr(linear, "WHOLE_BYTES", 0.0)
+    monkeypatch.setattr(linear, "STEP_BYTES", 45 * linear.MEMBER_BYTES * 12)   # 45-sample blocks
+    pieces = initial_state_lsq(model, ps, series, rig, prob.grid)
+    for n, x in whole.items():
+        assert abs(pieces[n] - x) <= 1e-8 * max(abs(x), 1e-6), n
+
+
+@pytest.mark.parametrize("retain", [None, 0.0])
+def test_a_joint_swing_never_pads_S_and_gives_the_padded_numbers(swing, monkeypatch, retain):
+    """In a joint fit a swing's moments and coloured middle term are mapped by P (its parameters onto
+    the global ones): the same numbers as from S padded to every global parameter, with S kept
+    (RETAIN_BYTES default) or computed again in blocks (0)."""
+    from station.estimation.solver import SwingTerm
+    if retain is not None:
+        monkeypatch.setattr(problem_module, "RETAIN_BYTES", retain)
+    rig, series = swing
+    model = get_variant(MODEL)
+    prob = Problem(model, series, rig)
+    local = start_parameters(model, rig, series, prob.grid)
+    shared = {"r", "e", "Iy_B", "Iz_B", "Iyz_B"}
+    to_global = {n: n if n in shared else f"{n}#1" for n in local.names()}
+    gvals = {to_global[n]: x for n, x in local.values().items()}
+    free = ["other#0"] + [to_global[n] for n in local.free_names()][::-1]   # another swing's first, reversed
+    gvals["other#0"] = 0.0
+    term = SwingTerm(prob, local, to_global)
+    y0, mom = term.moments(gvals, free)
+    assert mom.M.shape == (6, len(free), len(free)) and (mom.S is None or mom.S.shape[0] == len(free) - 1)
+    y1, S_pad = term.evaluate(gvals, free)
+    v = prob.residuals(y0)
+    R = prob.noise_var(v)
+    Mi, g = mom.information(R)
+    Mi1, g1 = information(S_pad, v, R, prob.mask)
+    assert np.all(Mi[0] == 0) and _rel(Mi, Mi1) < 1e-12 and _rel(g, g1) < 1e-12
+    mid = term.coloured_middle(gvals, free, mom, v)
+    assert _rel(mid, coloured_middle(S_pad, v, R, prob.mask)) < 1e-10
+
+
 def _peak(series, rig) -> int:
     """Peak memory traced during one fit above what was held before it [bytes]."""
     tracemalloc.start()
@@ -114,10 +264,11 @@ def _peak(series, rig) -> int:
                            "(bench/scaling.py prints the same slope)")
 def test_memory_per_sample_of_a_fit_is_bounded(monkeypatch):
     """The slope of the peak traced memory between a 30 s and a 75 s swing (20 Hz) stays under
-    BYTES_PER_SAMPLE: the per-sample cost, without the fixed base. The complex-step temporaries
-    have a fixed budget (extended.STEP_BYTES, reached by long records); it is made small here so
-    that these short swings are measured as a long one is."""
-    monkeypatch.setattr(extended, "STEP_BYTES", 1.0)
+    BYTES_PER_SAMPLE: the per-sample cost, without the fixed base. The block temporaries have a
+    fixed budget (STEP_BYTES) and a short record keeps its S (RETAIN_BYTES, WHOLE_BYTES): both
+    thresholds are set to zero here so that these short swings are measured as a long one is."""
+    monkeypatch.setattr(problem_module, "RETAIN_BYTES", 0.0)
+    monkeypatch.setattr(linear, "WHOLE_BYTES", 0.0)
     rig = load_preset("beaver")
     truth = replace(preset_truth("beaver"), rate=20.0)
     short, long = (simulate(rig, truth, seed=4, seconds=s) for s in (30.0, 75.0))

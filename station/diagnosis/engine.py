@@ -50,7 +50,6 @@ from scipy import stats
 from ..constants import INERTIA
 from ..errors import DataError, FitError, StationError
 from ..estimation import FitOptions, FitResult, Problem, fit
-from ..estimation.problem import information
 from ..estimation.start import start_parameters
 from ..model import EXTENSIONS, get_variant
 from ..params import FIXED, FREE, ParameterSet
@@ -259,9 +258,9 @@ def score_tests(res: FitResult, series: ImuSeries, rig: Rig, names: Sequence[str
     base_free = [n for n in res.sigma]
     cols = base_free + [t for n in names for t in tested[n] if t not in base_free]
     prob = Problem(mdl, series, rig)
-    y0, S = prob.evaluate(ps, cols)
+    y0, mom = prob.moments(ps, cols, retain=0)
     v = prob.residuals(y0)
-    Mi, g = information(S, v, prob.noise_var(v), prob.mask)
+    Mi, g = mom.information(prob.noise_var(v))
     nb = len(base_free)
     out = []
     for n in names:

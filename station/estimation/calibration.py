@@ -144,29 +144,27 @@ class TiedSwingTerm(SwingTerm):
     inputs: tuple[str, ...] = ()
     tied: tuple[str, ...] = ()
 
-    def evaluate(self, gvals, free, sens=True):
+    def _local(self, gvals, free):
         vals = {n: gvals[g] for n, g in self.to_global.items() if n not in self.tied}
         vals.update({n: float(np.real(v)) for n, v in self.tie(gvals).items()})
         moving = [g for g in self.inputs if g in free]
         lfree = [n for n, g in self.to_global.items() if n not in self.tied and g in free]
         lfree += [n for n in self.tied if moving]
-        y0, S_local = self.prob.evaluate(vals, lfree, sens)
-        if not sens:
-            return y0, None
-        S = np.zeros((len(free),) + y0.shape)
         jac = {}
         for g in moving:
             h = 1e-20 * max(abs(float(gvals[g])), 1.0)
             z = dict(gvals)
             z[g] = gvals[g] + 1j * h
             jac[g] = {n: float(np.imag(v)) / h for n, v in self.tie(z).items()}
+        # S = P S_local: a tied parameter's sensitivity reaches every input it depends on
+        P = np.zeros((len(free), len(lfree)))
         for k, n in enumerate(lfree):
             if n in self.tied:
                 for g in moving:
-                    S[free.index(g)] += S_local[k] * jac[g][n]
+                    P[free.index(g), k] += jac[g][n]
             else:
-                S[free.index(self.to_global[n])] += S_local[k]
-        return y0, S
+                P[free.index(self.to_global[n]), k] += 1.0
+        return vals, lfree, P
 
 
 @dataclass

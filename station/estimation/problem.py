@@ -9,7 +9,8 @@ covariance R, the negative log-likelihood minimised over p and R is, up to a con
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -78,6 +79,48 @@ class Problem:
                            "(check the rig file's lengths and mass, and the data's units)")
         return y0, S
 
+    def blocks(self, values: Mapping[str, float] | ParameterSet, free: Sequence[str]
+               ) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
+        """The outputs and exact sensitivities of `evaluate` a block of samples at a time: (a, b,
+        y (b - a, 6), S (n, b - a, 6)) for samples a..b-1 (the variant's `sensitivity_blocks`).
+        FitError as `evaluate`."""
+        vals = values.values() if isinstance(values, ParameterSet) else values
+        try:
+            with np.errstate(all="ignore"):
+                for a, b, y0, S in self.model.sensitivity_blocks(vals, list(free), self.t, self.rig, self.grid):
+                    if not (np.all(np.isfinite(y0)) and _finite(S)):
+                        raise FitError("the model's response became non-finite: the fit diverged "
+                                       "(check the rig file's lengths and mass, and the data's units)")
+                    yield a, b, y0, S
+        except np.linalg.LinAlgError:
+            raise FitError("the mass matrix of eq. (3) became singular: the fit diverged "
+                           "(check the rig file's lengths and mass, and the data's units)") from None
+
+    def moments(self, values: Mapping[str, float] | ParameterSet, free: Sequence[str],
+                retain: float | None = None) -> tuple[np.ndarray, "Moments"]:
+        """Outputs y (N, 6) and the sensitivities' channel-wise moments at `values` (see Moments),
+        accumulated a block of samples at a time: beyond y, the memory does not grow with the record.
+
+        retain : keep S itself (Moments.S) when it takes at most this many bytes (RETAIN_BYTES)
+        """
+        n, N = len(free), self.t.size
+        keep = n * N * 48 <= (RETAIN_BYTES if retain is None else retain)
+        y = np.empty((N, 6))
+        M = np.zeros((6, n, n))
+        g = np.zeros((6, n))
+        S_all = np.empty((n, N, 6)) if keep else None
+        for a, b, y0, S in self.blocks(values, free):
+            y[a:b] = y0
+            m = self.mask[a:b]
+            v = np.where(m, self.ym[a:b] - y0, 0.0)
+            for j in range(6):
+                Sj = S[:, :, j] * m[:, j]
+                M[j] += Sj @ Sj.T
+                g[j] += Sj @ v[:, j]
+            if keep:
+                S_all[:, a:b] = S
+        return y, Moments(M, g, S_all)
+
     def residuals(self, y0: np.ndarray) -> np.ndarray:
         """y_m - y (N, 6), zero where absent."""
         return np.where(self.mask, self.ym - y0, 0.0)
@@ -92,6 +135,58 @@ class Problem:
         R = self.noise_var(v)
         ok = self.n_ch > 0
         return float(0.5 * np.sum(self.n_ch[ok] * np.log(np.maximum(R[ok], 1e-300))))
+
+
+RETAIN_BYTES = 8e6
+"""`Problem.moments` keeps the sensitivities themselves up to this size [bytes] (a 30 s swing at
+20 Hz with 30 free parameters: 0.9 MB), so that the coloured-residual correction at the optimum
+reuses them; a longer record's are computed once more, a block at a time, for it."""
+
+
+@dataclass
+class Moments:
+    """One swing's sensitivities S (n, N, 6) summed over its present samples, channel by channel:
+
+    M (6, n, n) : M_j = sum_i S_ij S_ij^T        b (6, n) : b_j = sum_i S_ij v_ij
+    (v = y_m - y, the residuals at the same parameters). Eqs. (7)-(8)'s information and gradient for
+    noise variances R follow without S. Where S was small enough to keep, S holds it in the swing's
+    own parameters (n_local, N, 6) and P (n, n_local) maps them onto these moments' (None: the
+    identity): a joint fit's swing never holds S padded to every swing's parameters.
+    """
+
+    M: np.ndarray
+    b: np.ndarray
+    S: np.ndarray | None = None
+    P: np.ndarray | None = None
+
+    def information(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mi = sum_j M_j / R_j (n, n) and g = sum_j b_j / R_j (n,) (absent channels, R NaN, left out)."""
+        ok = np.isfinite(R)
+        w = np.where(ok, 1.0 / np.where(ok, R, 1.0), 0.0)
+        return np.tensordot(w, self.M, axes=1), w @ self.b
+
+    def influence(self) -> np.ndarray:
+        """sqrt(sum S_k^2) over the present samples, per parameter (n,): as `influence`."""
+        return np.sqrt(np.einsum("jkk->k", self.M))
+
+    def subset(self, keep: Sequence[int]) -> "Moments":
+        """The moments of the parameters `keep` (indices), in that order."""
+        k = np.asarray(keep, dtype=np.intp)
+        P = np.eye(self.M.shape[1])[k] if self.P is None else self.P[k]
+        return Moments(self.M[:, k][:, :, k], self.b[:, k], self.S, None if self.S is None else P)
+
+    def mapped(self, P: np.ndarray | None) -> "Moments":
+        """The moments of S' = P S (P (n', n), a linear map of the parameters: a joint fit's global
+        parameters, a tie's chain rule); None: the identity."""
+        if P is None:
+            return self
+        M = np.matmul(np.matmul(P[None], self.M), P.T[None])
+        return Moments(M, self.b @ P.T, self.S, None if self.S is None else (P if self.P is None else P @ self.P))
+
+    def mapped_back(self, local: np.ndarray) -> np.ndarray:
+        """A matrix bilinear in S (n_local, n_local), e.g. the coloured-residual middle term of the
+        kept S, in these moments' parameters: P local P^T."""
+        return local if self.P is None else self.P @ local @ self.P.T
 
 
 CHUNK_SAMPLES = 4096

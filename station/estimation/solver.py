@@ -88,7 +88,7 @@ import numpy as np
 from ..errors import FitError
 from ..params import EXCLUDED, ParameterSet
 from .identifiability import DroppedDirection, HeldDirection
-from .problem import Problem, influence, information
+from .problem import Moments, Problem
 from .result import Iteration
 
 
@@ -146,19 +146,45 @@ class SwingTerm:
     local: ParameterSet
     to_global: dict[str, str]
 
-    def evaluate(self, gvals: dict[str, float], free: list[str], sens: bool = True):
-        """y0 (N,6) and sensitivities (len(free), N, 6) to the global free parameters."""
+    def _local(self, gvals: dict[str, float], free: list[str]):
+        """This swing's parameter values, its free parameters (local names) and the map P
+        (len(free), len(lfree)) of its sensitivities onto the global free ones (S = P S_local; None:
+        every free parameter is this swing's, in order)."""
         vals = {n: gvals[g] for n, g in self.to_global.items()}
         lfree = [n for n, g in self.to_global.items() if g in free]
+        if [self.to_global[n] for n in lfree] == free:
+            return vals, lfree, None
+        P = np.zeros((len(free), len(lfree)))
+        for k, n in enumerate(lfree):
+            P[free.index(self.to_global[n]), k] = 1.0
+        return vals, lfree, P
+
+    def evaluate(self, gvals: dict[str, float], free: list[str], sens: bool = True):
+        """y0 (N,6) and sensitivities (len(free), N, 6) to the global free parameters."""
+        vals, lfree, P = self._local(gvals, free)
         y0, S_local = self.prob.evaluate(vals, lfree, sens)
         if not sens:
             return y0, None
-        if [self.to_global[n] for n in lfree] == free:
-            return y0, S_local  # every free parameter is this swing's, in order: no padded copy
-        S = np.zeros((len(free),) + y0.shape)
-        for k, n in enumerate(lfree):
-            S[free.index(self.to_global[n])] = S_local[k]
-        return y0, S
+        return y0, S_local if P is None else np.tensordot(P, S_local, axes=(1, 0))
+
+    def moments(self, gvals: dict[str, float], free: list[str]):
+        """y0 (N,6) and the sensitivities' moments (station.estimation.problem.Moments) in the
+        global free parameters, a block of samples at a time."""
+        vals, lfree, P = self._local(gvals, free)
+        y0, mom = self.prob.moments(vals, lfree)
+        return y0, mom.mapped(P)
+
+    def coloured_middle(self, gvals: dict[str, float], free: list[str], mom: Moments, v: np.ndarray) -> np.ndarray:
+        """The coloured-residual middle term (coloured_middle) of this swing in the global free
+        parameters, from its own S (kept in `mom`, else computed once more a block at a time) mapped
+        by P: bilinear in S, so P mid P^T, never S padded to every swing's parameters."""
+        R = self.prob.noise_var(v)
+        if mom.S is not None:
+            return mom.mapped_back(coloured_middle(mom.S, v, R, self.prob.mask))
+        vals, lfree, P = self._local(gvals, free)
+        mid = coloured_middle_blocks(((a, b, S) for a, b, _, S in self.prob.blocks(vals, lfree)),
+                                     len(lfree), v, R, self.prob.mask)
+        return mid if P is None else P @ mid @ P.T
 
 
 @dataclass
@@ -167,7 +193,7 @@ class Solution:
 
     params : the final parameter set (values, and statuses: unaffected parameters excluded)
     free : the free parameters, the order of every matrix below
-    outputs, residuals, sensitivities : per swing, y (N,6), v (N,6), S (n, N, 6) at the optimum
+    outputs, residuals : per swing, y (N,6), v (N,6) at the optimum
     covariance : Mi^+ (n, n), Cramer-Rao;  covariance_corrected : for coloured residuals
     unaffected : free parameters with zero sensitivity (excluded from the fit)
     dropped : directions removed by the SVD threshold
@@ -184,7 +210,6 @@ class Solution:
     free: list[str]
     outputs: list[np.ndarray]
     residuals: list[np.ndarray]
-    sensitivities: list[np.ndarray]
     covariance: np.ndarray
     covariance_corrected: np.ndarray
     unaffected: tuple[str, ...]
@@ -274,6 +299,24 @@ def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: 
     return found
 
 
+def _acf_kernel(v: np.ndarray, R: np.ndarray, mask: np.ndarray, j: int) -> np.ndarray | None:
+    """Channel j's residual autocorrelation, Bartlett-weighted, at lags 0..L (L + 1,) (coloured_middle);
+    None for an absent or nearly empty channel."""
+    nj = int(mask[:, j].sum())
+    if not np.isfinite(R[j]) or nj < 2:
+        return None
+    N = v.shape[0]
+    nfft = 1 << int(np.ceil(np.log2(2 * N)))
+    vj = v[:, j] * mask[:, j]
+    fv = np.fft.rfft(vj, nfft)
+    acf = np.fft.irfft(np.abs(fv) ** 2, nfft)[:N] / nj
+    small = np.nonzero(np.abs(acf[1:]) < 2.0 / np.sqrt(nj) * acf[0])[0]
+    first = int(small[0]) + 1 if small.size else N
+    L = int(min(max(4 * first, 1), N // 4))
+    lags = np.arange(L + 1)
+    return acf[:L + 1] * (1.0 - lags / (L + 1.0))
+
+
 def coloured_middle(S, v, R, mask, rows: int = 4):
     """Middle term sum_j (1/R_j^2) S_j^T T(rho_j) S_j of the coloured-residual covariance
     Cov_c = Mi^+ [middle] Mi^+ (Morelli & Klein), via FFT convolutions.
@@ -288,19 +331,11 @@ def coloured_middle(S, v, R, mask, rows: int = 4):
     n = S.shape[0]
     mid = np.zeros((n, n))
     N = v.shape[0]
-    nfft = 1 << int(np.ceil(np.log2(2 * N)))
     for j in range(v.shape[1]):
-        nj = int(mask[:, j].sum())
-        if not np.isfinite(R[j]) or nj < 2:
+        acf = _acf_kernel(v, R, mask, j)
+        if acf is None:
             continue
-        vj = v[:, j] * mask[:, j]
-        fv = np.fft.rfft(vj, nfft)
-        acf = np.fft.irfft(np.abs(fv) ** 2, nfft)[:N] / nj
-        small = np.nonzero(np.abs(acf[1:]) < 2.0 / np.sqrt(nj) * acf[0])[0]
-        first = int(small[0]) + 1 if small.size else N
-        L = int(min(max(4 * first, 1), N // 4))
-        lags = np.arange(L + 1)
-        acf = acf[:L + 1] * (1.0 - lags / (L + 1.0))
+        L = acf.size - 1
         kern = np.concatenate([acf[::-1], acf[1:]])  # lags -L..L
         Sj = S[:, :, j] * mask[None, :, j]
         m = 1 << int(np.ceil(np.log2(N + 2 * L + 1)))
@@ -312,13 +347,62 @@ def coloured_middle(S, v, R, mask, rows: int = 4):
     return 0.5 * (mid + mid.T)
 
 
+def coloured_middle_blocks(blocks, n: int, v, R, mask):
+    """The middle term of `coloured_middle` from sensitivities given a block of samples at a time
+    (blocks: (a, b, S (n, b - a, 6)), in order): T(rho_j) is banded (lags |k| <= L), so
+
+        S_j^T T S_j = rho_0 sum_i S_i S_i^T + P + P^T,    P = sum_i S_i U_i^T,  U_i = sum_{k=1..L} rho_k S_{i-k}
+
+    needs only the last L samples of S before each block (kept per channel): memory L n, not N n.
+    Blocks are gathered to windows of at least L samples, so the FFTs stay efficient."""
+    acfs = [_acf_kernel(v, R, mask, j) for j in range(v.shape[1])]
+    Ls = [0 if a is None else a.size - 1 for a in acfs]
+    L_max = max(Ls) if Ls else 0
+    mid = np.zeros((n, n))
+    hist = [np.zeros((n, L)) for L in Ls]
+    pending: list[np.ndarray] = []
+    start = 0
+
+    def flush(Sw: np.ndarray, a: int):
+        b = a + Sw.shape[1]
+        for j, acf in enumerate(acfs):
+            if acf is None:
+                continue
+            L = Ls[j]
+            Sj = Sw[:, :, j] * mask[None, a:b, j]
+            mid[:] += acf[0] * (Sj @ Sj.T) / R[j] ** 2
+            if L == 0:
+                continue
+            W = np.concatenate([hist[j], Sj], axis=1)
+            m = 1 << int(np.ceil(np.log2(W.shape[1])))
+            c = np.zeros(L + 1)
+            c[1:] = acf[1:]
+            U = np.fft.irfft(np.fft.rfft(W, m, axis=1) * np.fft.rfft(c, m)[None], m, axis=1)[:, L:W.shape[1]]
+            P = Sj @ U.T / R[j] ** 2
+            mid[:] += P + P.T
+            hist[j] = W[:, -L:].copy()
+
+    for a, b, S in blocks:
+        pending.append(S)
+        if sum(x.shape[1] for x in pending) >= max(L_max, 1):
+            Sw = np.concatenate(pending, axis=1) if len(pending) > 1 else pending[0]
+            pending = []
+            flush(Sw, start)
+            start += Sw.shape[1]
+    if pending:
+        Sw = np.concatenate(pending, axis=1)
+        flush(Sw, start)
+    return 0.5 * (mid + mid.T)
+
+
 def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
           progress: Callable[[Iteration], None] | None = None) -> Solution:
     """The modified Gauss-Newton iterations on the summed likelihood of every swing."""
     free = gps.free_names()
 
     def evaluate_all(vals, sens=True):
-        out = [sw.evaluate(vals, free, sens) for sw in swings]
+        """Outputs per swing and, with sens, the sensitivities' moments (never S over the record)."""
+        out = [sw.moments(vals, free) if sens else sw.evaluate(vals, free, False) for sw in swings]
         return [o[0] for o in out], [o[1] for o in out]
 
     def residuals(ys):
@@ -327,24 +411,25 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     def cost(vs):
         return sum(sw.prob.cost(v) for sw, v in zip(swings, vs))
 
-    def info(Ss, vs):
+    def info(Ms: list[Moments], vs):
+        """Information and gradient summed over the swings (moments and residuals at one point)."""
         Mi, g = 0.0, 0.0
-        for sw, S, v in zip(swings, Ss, vs):
-            m, gg = information(S, v, sw.prob.noise_var(v), sw.prob.mask)
+        for sw, mom, v in zip(swings, Ms, vs):
+            m, gg = mom.information(sw.prob.noise_var(v))
             Mi, g = Mi + m, g + gg
         return Mi, g
 
     vals = gps.values()
     ys, Ss = evaluate_all(vals)
     # parameters that do not affect the outputs leave the fit, by name
-    effect = sum(influence(S, sw.prob.mask) for sw, S in zip(swings, Ss))
+    effect = sum(mom.influence() for mom in Ss)
     unaffected = tuple(n for n, s in zip(free, effect) if not np.isfinite(s) or s == 0.0)
     if unaffected:
         for n in unaffected:
             gps = gps.with_status(n, EXCLUDED, "does not affect the measured outputs")
         keep = [i for i, n in enumerate(free) if n not in unaffected]
         free = [free[i] for i in keep]
-        Ss = [S[keep] for S in Ss]
+        Ss = [mom.subset(keep) for mom in Ss]
     if not free:
         raise FitError("no free parameter affects the measured outputs")
 
@@ -409,7 +494,7 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
                 # the full Gauss-Newton step is nearly always taken: evaluate it with its sensitivities
                 with_sens = k == 0
                 if with_sens:
-                    Ss = S_try = None  # Mi and g hold what the step needs: two records' S never live at once
+                    Ss = S_try = None  # Mi and g hold what the step needs: two sets of moments never live at once
                 try:
                     y_try, S_try = evaluate_all(trial, sens=with_sens)
                 except FitError:
@@ -457,12 +542,12 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         ys, Ss = evaluate_all(vals)
     Mi, _ = info(Ss, vs)
     cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold), free)
-    mid = sum(coloured_middle(S, v, sw.prob.noise_var(v), sw.prob.mask) for sw, S, v in zip(swings, Ss, vs))
+    mid = sum(sw.coloured_middle(vals, free, mom, v) for sw, mom, v in zip(swings, Ss, vs))
     conditional = None
     if held:
         # the bounds as the data give them (large along the held directions), and, with the held
         # directions fixed, those of the combinations the data determine; the dropped directions
         # are those of the fit with them held (the held ones are reported as held)
         conditional, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold, C), free)
-    return Solution(gps, free, ys, vs, Ss, cov, cov @ mid @ cov, unaffected, dropped, history,
+    return Solution(gps, free, ys, vs, cov, cov @ mid @ cov, unaffected, dropped, history,
                     converged, reason, tuple(held), conditional)

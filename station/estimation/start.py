@@ -147,25 +147,47 @@ def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, r
                   if f"bias_{c}" in params and params[f"bias_{c}"].status == FREE]
     # at rest and without damping the outputs are linear in the initial state and the biases:
     # the sensitivities are the least-squares columns
-    y0, S = model.start_model().sensitivities(vals, names + bias_names, series.t, rig, grid)
-    cols = [S[i].copy() for i in range(len(names) + len(bias_names))]
     w = 1.0 / np.asarray(rig.resolution)
     mask = np.isfinite(series.y)
     meas = np.where(mask, series.y, 0.0)
-    # acceleration channels: compare dynamic parts only (their DC holds gravity and excluded biases)
-    rhs = meas - y0
+    # the weighted columns A (6N, k) and right-hand side b (6N,) straight into the normal equations,
+    # a block of samples at a time (no copy of S over the record): a gyro channel's products are
+    # summed; an acceleration channel compares dynamic parts only (its DC holds gravity and the
+    # excluded biases), so its columns and right-hand side are centred on their means, by the
+    # co-moments of [S; rhs] merged block by block (Chan et al.'s pairwise update: no cancellation)
+    k = len(names) + len(bias_names)
+    AtA = np.zeros((k, k))
+    Atb = np.zeros(k)
+    count = np.zeros(6)
+    mean = np.zeros((6, k + 1))
+    comoment = np.zeros((6, k + 1, k + 1))
+    for a, b, y0, S in model.start_model().sensitivity_blocks(vals, names + bias_names, series.t, rig, grid):
+        for c in range(6):
+            m = mask[a:b, c]
+            if not m.any():
+                continue
+            Z = np.vstack([S[:, m, c], (meas[a:b, c] - y0[:, c])[m][None]])   # (k + 1, present)
+            if c < 3:
+                Zw = Z * w[c]
+                AtA += Zw[:k] @ Zw[:k].T
+                Atb += Zw[:k] @ Zw[k]
+                continue
+            nb = Z.shape[1]
+            mu = Z.mean(axis=1)
+            D = Z - mu[:, None]
+            delta = mu - mean[c]
+            tot = count[c] + nb
+            comoment[c] += D @ D.T + np.outer(delta, delta) * (count[c] * nb / tot)
+            mean[c] += delta * (nb / tot)
+            count[c] = tot
     for c in range(3, 6):
-        if mask[:, c].any():
-            rhs[:, c] -= np.mean(rhs[mask[:, c], c])
-            for col in cols:
-                col[:, c] -= np.mean(col[mask[:, c], c])
-    Amat = np.stack([(col * w * mask).ravel() for col in cols], -1)
-    b = (rhs * w * mask).ravel()
+        C = comoment[c] * w[c] ** 2
+        AtA += C[:k, :k]
+        Atb += C[:k, k]
     # column-scaled normal equations, solved by the SVD of the small (k x k) matrix
-    scale = np.linalg.norm(Amat, axis=0)
+    scale = np.sqrt(np.diag(AtA))
     scale[scale == 0] = 1.0
-    An = Amat / scale
-    sol = (np.linalg.pinv(An.T @ An, rcond=1e-12, hermitian=True) @ (An.T @ b)) / scale
+    sol = (np.linalg.pinv(AtA / np.outer(scale, scale), rcond=1e-12, hermitian=True) @ (Atb / scale)) / scale
     # the initial state was set to zero, so its solution is the value; the biases kept their start
     # values in y0, so their solution is a correction to that start
     start = np.array([0.0] * len(names) + [vals[n] for n in bias_names])

@@ -16,10 +16,11 @@ hypotheses/__init__.py. `get_variant(name)` returns an instance of either kind o
 """
 from __future__ import annotations
 
-from .._runtime import tolerate_cache_faults
+from .._runtime import limit_kernel_threads, tolerate_cache_faults
 from ..errors import StationError
 
 tolerate_cache_faults()   # before any kernel is compiled: a full disk never fails a fit
+limit_kernel_threads()    # numba is loaded now: STATION_KERNEL_THREADS, if set, limits its kernels
 
 from . import hypotheses  # noqa: F401 - registers the extensions
 from .contract import Variant

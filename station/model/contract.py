@@ -18,7 +18,7 @@ calls `sensitivities` and nothing else, so it never needs to know which.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +26,20 @@ import numpy as np
 from ..params import ParameterSet
 from ..rig import Rig
 from .propagate import Grid
+
+STEP_BYTES = 32e6
+"""Memory for the complex-step temporaries [bytes]: each member of the batch of 1 + n holds its
+trajectory and outputs (MEMBER_BYTES per sample), so a long record is taken a block of samples at a
+time (`sensitivity_blocks` of the linear family) or a few members at a time (the extended family's
+`sensitivities`). Every member's arithmetic is its own: the result does not depend on the grouping."""
+MEMBER_BYTES = 450  # complex states (8) and forces (4) on the grid, outputs (6), per sample [bytes]
+
+WHOLE_BYTES = 8e6
+"""A variant with a cheaper whole-record derivative (the linear model's tangent-linear one) uses it
+while its S takes at most this many bytes; a longer record's comes by complex step in blocks."""
+
+BLOCK_SAMPLES = 4096
+"""Samples per block of `Variant.sensitivity_blocks` when the caller names none."""
 
 CS_STEP = 1e-30
 """Complex step, times max(1, |p|): far below rounding, so no subtractive error and no step choice."""
@@ -104,3 +118,19 @@ class Variant(ABC):
         v, h = complex_step_batch(values, free)
         y = self.outputs(batch(v), t, rig, grid or Grid.for_times(t))
         return np.real(y[0]), np.imag(y[1:]) / h[:, None, None]
+
+    def sensitivity_blocks(self, values: Mapping[str, float], free: Sequence[str], t: np.ndarray, rig: Rig,
+                           grid: Grid | None = None, block: int | None = None
+                           ) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
+        """The outputs and sensitivities of `sensitivities` a block of samples at a time: (a, b,
+        y0 (b - a, 6), S (len(free), b - a, 6)) for the samples a..b-1, in order, covering the record.
+
+        A variant that can propagate in pieces overrides it so that no array spans the record (the
+        extended family: station.model.extended); the default computes `sensitivities` at once and
+        yields it in views of `block` samples (at most BLOCK_SAMPLES).
+        """
+        y0, S = self.sensitivities(values, free, t, rig, grid)
+        step = int(block) if block else BLOCK_SAMPLES
+        for a in range(0, t.size, step):
+            b = min(a + step, t.size)
+            yield a, b, y0[a:b], S[:, a:b]

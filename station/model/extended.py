@@ -26,7 +26,7 @@ from ..errors import StationError
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
 from . import forcing
-from .contract import batch, complex_step_batch
+from .contract import MEMBER_BYTES, STEP_BYTES, batch, complex_step_batch
 from .equations import DAMPING, DYNAMICS, STRUCTURE, observe
 from .exact import TAU_EPS, arm_ratios
 from .linear import LinearModel
@@ -34,12 +34,6 @@ from .propagate import Grid, propagate
 
 KINDS = ("structure", "forcing", "output", "timing", "status")
 
-STEP_BYTES = 32e6
-"""Memory for the complex-step temporaries of `ExtendedModel.sensitivities` [bytes]: each member of
-the batch of 1 + n holds its trajectory and outputs over the whole record (MEMBER_BYTES per sample),
-so a long record's batch is taken a few members at a time (a short one's in one go). Every member's
-arithmetic is its own: the result does not depend on the grouping."""
-MEMBER_BYTES = 450  # complex states (8) and forces (4) on the grid, outputs (6), per sample [bytes]
 
 
 def _p(name, value, unit, description, status="free", reason="", bounds=(-np.inf, np.inf)):
@@ -164,20 +158,7 @@ class ExtendedModel(LinearModel):
         grid = grid or Grid.for_times(t)
         v = batch(values)
         nb = next(iter(v.values())).shape[0]
-        sy = self.system(v, rig)
-        R_o = np.broadcast_to(v["R_o"] if "R_o" in v else np.full(nb, rig.pendulum_length, complex), (nb,))
-        gx = None
-        if self._forcing or "R_o" in v or "arm_mass" in v:
-            M, _, _ = self.matrices(v, rig)
-            vo = dict(v, R_l=R_o)
-            Mo, Ko, jac_o = self.matrices(vo, rig)
-            Minv_o = np.linalg.inv(Mo)
-            kappa = np.broadcast_to(v.get("kappa_nl", np.zeros(nb, complex)), (nb,))
-            mu = np.broadcast_to(v.get("mu_l", np.zeros(nb, complex)), (nb,))
-            fc = np.concatenate([np.stack([v[n] for n in DAMPING], -1), mu[:, None],
-                                 np.full((nb, 1), TAU_EPS)], -1)
-            gx = forcing.pack(R_o, mu, kappa, M, -Minv_o @ Ko, Minv_o, jac_o,
-                              self._exact_parameters(v, rig, R_o), fc)
+        sy, R_o, gx = self._setup(v, rig)
         if self._timing:
             span = float(t[-1] - t[0])
             grid = Grid(grid.t0, grid.h, grid.n_steps + int(np.ceil(0.1 * span / grid.h)) + 2)
@@ -212,6 +193,30 @@ class ExtendedModel(LinearModel):
         for ext in self._output:
             y = ext.scale_outputs(v, y, bias)
         return y
+
+    def _setup(self, v, rig: Rig):
+        """Eq. (5)'s system of batch v, the pendulum lengths R_o (B,) [m] and the extensions' force
+        coefficients gx (B, G_LEN) (None without forcing extensions, R_o or arm_mass)."""
+        nb = next(iter(v.values())).shape[0]
+        sy = self.system(v, rig)
+        R_o = np.broadcast_to(v["R_o"] if "R_o" in v else np.full(nb, rig.pendulum_length, complex), (nb,))
+        gx = None
+        if self._forcing or "R_o" in v or "arm_mass" in v:
+            M, _, _ = self.matrices(v, rig)
+            vo = dict(v, R_l=R_o)
+            Mo, Ko, jac_o = self.matrices(vo, rig)
+            Minv_o = np.linalg.inv(Mo)
+            kappa = np.broadcast_to(v.get("kappa_nl", np.zeros(nb, complex)), (nb,))
+            mu = np.broadcast_to(v.get("mu_l", np.zeros(nb, complex)), (nb,))
+            fc = np.concatenate([np.stack([v[n] for n in DAMPING], -1), mu[:, None],
+                                 np.full((nb, 1), TAU_EPS)], -1)
+            gx = forcing.pack(R_o, mu, kappa, M, -Minv_o @ Ko, Minv_o, jac_o,
+                              self._exact_parameters(v, rig, R_o), fc)
+        return sy, R_o, gx
+
+    def _streamable(self) -> bool:
+        """Timing extensions need the whole trajectory for their model times: not in pieces."""
+        return not self._timing
 
     def _observe_any(self, v, sy, xs, ns, member, rig, R_o, gx, bias):
         """Eq. (6), with the extensions' forces and exact remainder if gx; ns: the forces at xs if known."""
@@ -248,6 +253,14 @@ class ExtendedModel(LinearModel):
                     S[a + i - 1] = np.imag(y[i]) / h[a + i - 1]
             del y
         return y0, S
+
+    def sensitivity_blocks(self, values, free, t, rig, grid=None, block=None):
+        """The contract's complex step a block of samples at a time (LinearModel.output_blocks), STEP_BYTES
+        of temporaries per block; a variant with status-only extensions as the linear model."""
+        if not self._general:
+            yield from super().sensitivity_blocks(values, free, t, rig, grid, block)
+            return
+        yield from self._complex_step_blocks(values, free, t, rig, grid or Grid.for_times(t), block, STEP_BYTES)
 
     def trajectory(self, values, rig):
         if self._general:

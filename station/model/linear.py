@@ -9,7 +9,7 @@ the tangent-linear model of the discrete recursion (station.model.tangent).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,9 +19,9 @@ from ..constants import G0
 from ..params import EXCLUDED, FIXED, FREE, Parameter, ParameterSet
 from ..rig import Rig
 from . import generated
-from .contract import Trajectory, Variant, batch
+from .contract import MEMBER_BYTES, STEP_BYTES, WHOLE_BYTES, Trajectory, Variant, batch, complex_step_batch
 from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STATES, STRUCTURE, damping_forces, observe
-from .propagate import Grid, propagate, unique_rows
+from .propagate import Grid, Propagation, propagate, unique_rows
 from .tangent import tangent_sensitivities
 
 
@@ -166,6 +166,82 @@ class LinearModel(Variant):
             x = grid.hermite(t, xs, xd, axis=1)
             member = np.arange(member.size)
         return self._observe(v, sy, np.ascontiguousarray(x), member, rig)
+
+    _output: tuple = ()   # extensions that map the outputs (station.model.extended)
+
+    def dynamics_names(self, v) -> tuple[str, ...]:
+        return DYNAMICS
+
+    def _setup(self, v, rig: Rig):
+        """Eq. (5)'s system of batch v; no pendulum lengths or extension forces (the extended family's)."""
+        return self.system(v, rig), None, None
+
+    def _observe_any(self, v, sy, xs, ns, member, rig, R_o, gx, bias):
+        return self._observe(v, sy, xs, member, rig)
+
+    def _streamable(self) -> bool:
+        return True
+
+    def output_blocks(self, values: Mapping[str, np.ndarray], t: np.ndarray, rig: Rig, grid: Grid,
+                      block: int) -> Iterator[tuple[int, int, np.ndarray]] | None:
+        """The outputs of `outputs` a block of samples at a time: (a, b, y (B, b - a, 6)) for the
+        samples a..b-1, the trajectories propagated piece by piece (station.model.propagate.Propagation),
+        so no array spans the record. The same arithmetic member by member as `outputs`.
+
+        None where the record cannot be taken in pieces: samples between grid nodes, or a timing
+        extension (their model times need the whole trajectory); `outputs` then does it at once.
+        """
+        if not self._streamable():
+            return None
+        node = grid.nodes(t)
+        if node is None or (node.size > 1 and not np.all(np.diff(node) > 0)):
+            return None
+        return self._blocks(batch(values), node, rig, grid, max(int(block), 1))
+
+    def _blocks(self, v, node: np.ndarray, rig: Rig, grid: Grid, block: int):
+        sy, R_o, gx = self._setup(v, rig)
+        prop = Propagation(sy.F, sy.Gm, sy.jac, sy.dc, sy.x0, grid.h,
+                           structure=np.stack([v[n] for n in self.structure_names(v)], -1),
+                           dynamics=np.stack([v[n] for n in self.dynamics_names(v)], -1), gx=gx)
+        bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
+        N = node.size
+        for a in range(0, N, block):
+            b = min(a + block, N)
+            upto = int(node[b - 1]) + 1   # nodes prop.node .. upto - 1 are this block's
+            xs, ws = prop.advance(upto - prop.node, last=b == N)
+            first = upto - xs.shape[1]
+            idx = node[a:b] - first
+            if idx.size == xs.shape[1]:
+                x, n_at = xs, ws   # every node a sample (uniform sampling at the grid step)
+            else:
+                x, n_at = xs[:, idx], ws[:, idx]
+            del xs, ws
+            y = self._observe_any(v, sy, np.ascontiguousarray(x), n_at, prop.members, rig, R_o, gx, bias)
+            for ext in self._output:
+                y = ext.scale_outputs(v, y, bias)
+            yield a, b, y
+
+    def _complex_step_blocks(self, values, free, t, rig, grid: Grid, block, budget: float):
+        """(a, b, y0, S) by complex step through `output_blocks`, `budget` bytes of temporaries per
+        block; where the record cannot be taken in pieces, the contract's at once."""
+        v, h = complex_step_batch(values, list(free))
+        if block is None:
+            block = max(1, int(budget // (MEMBER_BYTES * (1 + len(free)))))
+        blocks = self.output_blocks(v, t, rig, grid, block)
+        if blocks is None:
+            yield from Variant.sensitivity_blocks(self, values, free, t, rig, grid, block)
+            return
+        for a, b, y in blocks:
+            yield a, b, np.real(y[0]), np.imag(y[1:]) / h[:, None, None]
+
+    def sensitivity_blocks(self, values, free, t, rig, grid=None, block=None):
+        """The tangent-linear sensitivities while S takes at most WHOLE_BYTES (a 30 s swing's by far),
+        a longer record's by complex step a block at a time (no array spans the record)."""
+        grid = grid or Grid.for_times(t)
+        if len(free) * t.size * 48 <= WHOLE_BYTES:
+            yield from super().sensitivity_blocks(values, free, t, rig, grid, block)
+            return
+        yield from self._complex_step_blocks(values, free, t, rig, grid, block, STEP_BYTES)
 
     def _observe(self, v, sy: "System", xs: np.ndarray, member: np.ndarray, rig: Rig) -> np.ndarray:
         """Eq. (6) (station.model.equations.observe) for states xs (K, N, 8) of batch v."""

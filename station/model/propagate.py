@@ -56,11 +56,18 @@ class Grid:
         n = int(np.ceil((t[-1] - t[0]) / h - 1e-9)) + 1
         return cls(float(t[0]), h, max(n, 1))
 
+    NODE_TOLERANCE = 1e-6
+    """A sample within this fraction of a step of a node is on it [-]. The step is the median sample
+    interval, known to rounding (~1e-16 relative), so u = (t - t0) / h drifts by ~N 1e-16 over a
+    record: 3e-9 after 30,000 samples at 1 kHz, which a tolerance of 1e-9 took for samples between
+    nodes (the Hermite path, with every member's state derivative over the whole record). 1e-6 of
+    a step is 1 ns at 1 kHz, far below any IMU's timing."""
+
     def nodes(self, t: np.ndarray) -> np.ndarray | None:
         """Grid node index of every sample time t (N,) [s], or None if some sample lies between nodes."""
         u = (t - self.t0) / self.h
         node = np.rint(u).astype(int)
-        if np.all(np.abs(u - node) < 1e-9):
+        if np.all(np.abs(u - node) < self.NODE_TOLERANCE):
             return np.clip(node, 0, self.n_steps)
         return None
 
@@ -99,7 +106,7 @@ def _etd3_close(base, gam2, gam3, wm, w, wn, first, out):
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
+def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_nodes, xs, ws, gx):
     """Third-order exponential multistep predictor-corrector (ETD3).
 
     The forcing w is interpolated quadratically through w_{n-1}, w_n, w_{n+1}:
@@ -109,9 +116,15 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
     has columns (the linear model passes gx of shape (B, 0)). Their exact remainder, the costly part,
     is evaluated once a step, at the predicted state, and kept for the next step's start (PEC for the
     remainder alone: the corrected state differs from the predicted by O(h^3)).
+
+    Resumable: the call stores n_nodes nodes starting from the carried state cx (B, 8) and, unless
+    `last`, takes one more step and leaves in cx, cwm (B, 4), crem (B, 4) the next node's state, the
+    last stored node's forces and the remainder, which a following call (first = False) continues
+    from. The same arithmetic in the same order: a record propagated in pieces is bit for bit the
+    record propagated at once. `first`: cx is the initial state (node 0, the ETD2 start).
     """
     more = gx.shape[1] > 0
-    nb = x0.shape[0]
+    nb = cx.shape[0]
     for b in numba.prange(nb):
         x = np.empty(8, dtype=np.complex128)
         xp = np.empty(8, dtype=np.complex128)
@@ -121,10 +134,16 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
         wp = np.empty(4, dtype=np.complex128)
         rem = np.zeros(4, dtype=np.complex128)
         for i in range(8):
-            x[i] = x0[b, i]
-        if more:
-            remainder(x, jac[b], dc[b], gx[b], rem)
-        for n in range(n_steps + 1):
+            x[i] = cx[b, i]
+        if first:
+            if more:
+                remainder(x, jac[b], dc[b], gx[b], rem)
+        else:
+            for k in range(4):
+                wm[k] = cwm[b, k]
+                rem[k] = crem[b, k]
+        for n in range(n_nodes):
+            start = first and n == 0
             damping(x, jac[b], dc[b], w)
             if more:
                 general_with(x, gx[b], rem, w)
@@ -132,9 +151,9 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
                 xs[b, n, i] = x[i]
             for k in range(4):
                 ws[b, n, k] = w[k]
-            if n == n_steps:
+            if last and n == n_nodes - 1:
                 break
-            if n == 0:
+            if start:
                 for k in range(4):
                     wm[k] = w[k]  # ETD2 start: linear interpolation (Gam3 term uses wm = w)
             for i in range(8):
@@ -147,14 +166,20 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, x0, n_steps, xs, ws, gx):
             # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
             for k in range(4):
                 wp[k] = 2.0 * w[k] - wm[k]
-            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, xp)   # predictor
+            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, start, xp)   # predictor
             damping(xp, jac[b], dc[b], wp)
             if more:
                 remainder(xp, jac[b], dc[b], gx[b], rem)
                 general_with(xp, gx[b], rem, wp)
-            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, n == 0, x)    # corrector
+            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, start, x)    # corrector
             for k in range(4):
                 wm[k] = w[k]
+        if not last:
+            for i in range(8):
+                cx[b, i] = x[i]
+            for k in range(4):
+                cwm[b, k] = wm[k]
+                crem[b, k] = rem[k]
     return xs, ws
 
 
@@ -187,6 +212,50 @@ def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array(first, dtype=np.intp), inverse
 
 
+class Propagation:
+    """A batch's trajectories on the uniform grid, node by node in pieces (the ETD3 recursion of
+    `_propagate3`, resumed where the last piece ended): a long record's states need never be held
+    at once. Arguments as `propagate`; `members` (B,) is each batch member's trajectory index.
+
+    advance(n) -> xs (K, n, 8), ws (K, n, 4): the next n nodes' states and damping forces
+    """
+
+    def __init__(self, F, G, jac, dc, x0, h: float, structure: np.ndarray | None = None,
+                 dynamics: np.ndarray | None = None, gx: np.ndarray | None = None):
+        nb = x0.shape[0]
+        if structure is not None:
+            su, sinv = unique_rows(structure)
+            phi, gam1, gam2, gam3 = (a[sinv] for a in discretise3(F[su], G[su], h))
+        else:
+            phi, gam1, gam2, gam3 = discretise3(F, G, h)
+        if dynamics is not None:
+            du, self.members = unique_rows(dynamics)
+        else:
+            du, self.members = np.arange(nb), np.arange(nb)
+        c = np.ascontiguousarray
+        cc = np.complex128
+        self.k = du.size
+        self._mats = (c(phi[du]), c(gam1[du]), c(gam2[du]), c(gam3[du]), c(jac[du], dtype=cc), c(dc[du], dtype=cc))
+        self._gx = np.zeros((self.k, 0), dtype=cc) if gx is None else c(gx[du], dtype=cc)
+        self._x = c(x0[du], dtype=cc).copy()
+        self._wm = np.zeros((self.k, 4), dtype=cc)
+        self._rem = np.zeros((self.k, 4), dtype=cc)
+        self.node = 0   # the next node to be stored
+        self.done = False
+
+    def advance(self, n: int, last: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The next n nodes; `last`: no node follows (the final step is not taken)."""
+        if self.done:
+            raise RuntimeError("the propagation has ended")
+        xs = np.empty((self.k, n, 8), dtype=np.complex128)
+        ws = np.empty((self.k, n, 4), dtype=np.complex128)
+        _propagate3(*self._mats, self._x, self._wm, self._rem, self.node == 0, bool(last), int(n), xs, ws,
+                    self._gx)
+        self.node += n
+        self.done = bool(last)
+        return xs, ws
+
+
 def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
               structure: np.ndarray | None = None, dynamics: np.ndarray | None = None,
               gx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -198,21 +267,6 @@ def propagate(F, G, jac, dc, x0, h: float, n_steps: int,
     complex-step batch most members perturb output-only parameters or the initial state).
     gx : optional (B, G_LEN) coefficients of the extensions' forces (station.model.forcing)
     """
-    nb = x0.shape[0]
-    if structure is not None:
-        su, sinv = unique_rows(structure)
-        phi, gam1, gam2, gam3 = (a[sinv] for a in discretise3(F[su], G[su], h))
-    else:
-        phi, gam1, gam2, gam3 = discretise3(F, G, h)
-    if dynamics is not None:
-        du, dinv = unique_rows(dynamics)
-    else:
-        du, dinv = np.arange(nb), np.arange(nb)
-    k = du.size
-    xs = np.empty((k, n_steps + 1, 8), dtype=np.complex128)
-    ws = np.empty((k, n_steps + 1, 4), dtype=np.complex128)
-    c = np.ascontiguousarray
-    g = np.zeros((k, 0), dtype=np.complex128) if gx is None else c(gx[du], dtype=np.complex128)
-    _propagate3(c(phi[du]), c(gam1[du]), c(gam2[du]), c(gam3[du]), c(jac[du], dtype=np.complex128),
-                c(dc[du], dtype=np.complex128), c(x0[du], dtype=np.complex128), int(n_steps), xs, ws, g)
-    return xs, ws, dinv
+    prop = Propagation(F, G, jac, dc, x0, h, structure, dynamics, gx)
+    xs, ws = prop.advance(n_steps + 1, last=True)
+    return xs, ws, prop.members
