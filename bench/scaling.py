@@ -11,7 +11,8 @@ short fit, then fits the swing once, timed, with its peak memory:
 
 The slopes are least-squares lines through the sizes: memory [KB per sample] and time [s per
 sample] against the samples fitted, and time [s per swing] against the swings of a joint fit.
-Goal (issue 9): at most 1 KB per sample beyond the base, cost linear in samples. Time depends
+Goal (issue 9): at most 1 KB per sample beyond the base, cost linear in samples (the slope over the
+sizes of at least SATURATED samples, where the fixed budgets are full, is printed too). Time depends
 on the machine's load (2 cores, shared), printed beside it; memory does not.
 
     python bench/scaling.py [--model NAME] [--rates 20,100,200] [--seconds 30,120,600,1800]
@@ -90,6 +91,13 @@ print(json.dumps(dict(samples=sum(len(s) for s, _ in data), wall=wall, cpu=cpu, 
 """.replace("import json, resource", "import json, os, resource")
 
 
+SATURATED = 10_000
+"""Samples beyond which a fit's fixed budgets are full: the block temporaries (STEP_BYTES, 32 MB,
+reached at ~2,600 samples with 26 parameters) and the sensitivities a short record keeps for its
+coloured-residual correction (RETAIN_BYTES, 8 MB, up to ~6,400 samples). Below it the peak grows
+faster than the per-sample cost while these fill; the slope above it is the cost per sample."""
+
+
 def measure(model: str, seconds: float, rate: float, swings: int, cache: Path) -> dict:
     """One size, in a fresh interpreter: the child's JSON line."""
     out = subprocess.run([sys.executable, "-c", CHILD, model, str(seconds), str(rate), str(swings), str(cache)],
@@ -145,6 +153,12 @@ def main() -> None:
         _, b_w = slope(n, [r["wall"] for r in rows])
         print(f"memory slope: {b_m / 1e3:.3f} KB per sample (intercept {a_m / 1e6:.1f} MB; goal <= 1 KB per "
               f"sample): {'met' if b_m <= 1e3 else 'NOT met'}")
+        big = [r for r in rows if r["samples"] >= SATURATED]
+        if len(big) >= 2:
+            a_s, b_s = slope([r["samples"] for r in big], [r["peak"] for r in big])
+            print(f"memory slope over the sizes of at least {SATURATED} samples (the fixed budgets full): "
+                  f"{b_s / 1e3:.3f} KB per sample (intercept {a_s / 1e6:.1f} MB; goal <= 1 KB per sample): "
+                  f"{'met' if b_s <= 1e3 else 'NOT met'}")
         print(f"time slope: {b_c * 1e6:.2f} us CPU per sample, {b_w * 1e6:.2f} us wall per sample "
               f"(load average {os.getloadavg()[0]:.2f})")
         ratio = [r["cpu"] / r["samples"] for r in rows]
