@@ -265,10 +265,12 @@ def _peak(series, rig) -> int:
 def test_memory_per_sample_of_a_fit_is_bounded(monkeypatch):
     """The slope of the peak traced memory between a 30 s and a 75 s swing (20 Hz) stays under
     BYTES_PER_SAMPLE: the per-sample cost, without the fixed base. The block temporaries have a
-    fixed budget (STEP_BYTES) and a short record keeps its S (RETAIN_BYTES, WHOLE_BYTES): both
-    thresholds are set to zero here so that these short swings are measured as a long one is."""
+    fixed budget (STEP_BYTES, made 100 samples' here) and a short record keeps its S (RETAIN_BYTES,
+    WHOLE_BYTES, made zero): so these short swings are measured as a long one is."""
     monkeypatch.setattr(problem_module, "RETAIN_BYTES", 0.0)
     monkeypatch.setattr(linear, "WHOLE_BYTES", 0.0)
+    for module in (linear, extended):   # 100-sample blocks: the block budget full in both swings
+        monkeypatch.setattr(module, "STEP_BYTES", 100 * extended.MEMBER_BYTES * 40)
     rig = load_preset("beaver")
     truth = replace(preset_truth("beaver"), rate=20.0)
     short, long = (simulate(rig, truth, seed=4, seconds=s) for s in (30.0, 75.0))
