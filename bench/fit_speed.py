@@ -5,8 +5,9 @@ tangent-linear sensitivities) beside a baseline fit of the same model, data and 
 scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobian '2-point'),
 and their ratio, first with the machine as it is, then with a CPU hog it starts itself (one busy
 process per core but one: the other core busy, as in the live station). Prints the machine, the
-BLAS and kernel threads and the load average beside every figure. Goals (issue 9): the station's
-fit at most 15 ms median idle and busy, at least 15x the baseline in the same run.
+BLAS and kernel threads and the load average beside every figure, and a fresh interpreter's first
+fit against its warm ones. Goals (issue 9): the station's fit at most 15 ms median idle and busy, at
+least 15x the baseline in the same run; a fresh process's first fit at most 50 ms over a warm one.
 
     python bench/fit_speed.py [--repeat N] [--no-busy] [--model NAME]
 """
@@ -85,6 +86,37 @@ def run(series, rig, repeat: int, model: str) -> tuple[float, float, object, dic
     return statistics.median(times), statistics.median(times_b), result, est_b, nfev
 
 
+FRESH = r"""
+import json, sys, time
+from station.estimation import fit
+from station.io.presets import load_preset, preset_truth
+from station.simulation import simulate
+model = sys.argv[1]
+rig = load_preset("beaver")
+s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
+t0 = time.perf_counter()
+fit(s, rig, model=model)
+first = time.perf_counter() - t0
+warm = []
+for _ in range(5):
+    t0 = time.perf_counter()
+    fit(s, rig, model=model)
+    warm.append(time.perf_counter() - t0)
+print(json.dumps(dict(first=first, warm=sorted(warm)[2])))
+"""
+
+
+def fresh_process(model: str) -> tuple[float, float]:
+    """A new interpreter's first fit [s] (kernels loaded from the cache the main run filled) and the
+    median of its next five."""
+    import json
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", FRESH, model], capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return r["first"], r["warm"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=15)
@@ -125,6 +157,10 @@ def main() -> None:
             print(f"    {n:5s} station {result.params[n].value:.6g}  baseline {est_b[n]:.6g}  "
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
         print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x)")
+    first, warm = fresh_process(args.model)
+    print(f"fresh process: first fit {first * 1e3:.0f} ms (kernels from the cache), then median "
+          f"{warm * 1e3:.0f} ms: +{(first - warm) * 1e3:.0f} ms  (goal <= +50 ms; load average "
+          f"{os.getloadavg()[0]:.2f})")
 
 
 if __name__ == "__main__":

@@ -260,7 +260,7 @@ def _peak(series, rig) -> int:
 
 
 @pytest.mark.skipif(not os.environ.get("STATION_SLOW_TESTS"),
-                    reason="two fits under tracemalloc take ~110 s; set STATION_SLOW_TESTS=1 to run it "
+                    reason="two fits under tracemalloc take ~150 s; set STATION_SLOW_TESTS=1 to run it "
                            "(bench/scaling.py prints the same slope)")
 def test_memory_per_sample_of_a_fit_is_bounded(monkeypatch):
     """The slope of the peak traced memory between a 30 s and a 75 s swing (20 Hz) stays under
