@@ -34,13 +34,10 @@ import pytest
 from station.aircraft import conversion as cv
 from station.aircraft import scenario as sc
 from station.cli import main
-from station.io.aircraftfile import dump_aircraft
+from station.io.campaign import simulate_hung
 from station.io.htmlreport import SECTIONS, TABLE_ORDER, fmt_quantity
 from station.io.presets import load_preset, preset_truth
 from station.io.recording import RecordingWriter
-from station.io.rigfile import dump_rig, parse_rig
-from station.simulation.exact import simulate_exact
-from station.simulation.simulate import Truth
 
 AIRCRAFT = sc.Aircraft(1916.0, (0.532, 0.025, -0.781), (5368.0, 6929.0, 11159.0, -20.0, 118.0, 10.0))
 PARTS = (cv.MassItem("suspension beam", 120.0, (0.5, 0.0, -1.3), (60.0, 5.0, 60.0, 0.0, 0.0, 0.0)),)
@@ -62,12 +59,8 @@ def make_campaign(d: Path, attitudes=tuple(ATTITUDES), seconds: float = SECONDS,
     paths = []
     for i, att in enumerate(attitudes):
         h = by_att[att]
-        rig, imu = sc.rig_for(base, h, (1.5, 0.25, -0.5), position_error=(0.02, -0.02))
-        rig = parse_rig(dump_rig(rig) + "\n" + dump_aircraft(setup), "sim-rig.toml")
-        values = dict(beaver.values)
-        values.update({k: h.swing[k] for k in ("r", "e", "Iy_B", "Iz_B", "Iyz_B", "Ix_B", "Ixy_B", "Ixz_B")})
-        values.update(imu)
-        series = simulate_exact(rig, Truth(values, seconds=seconds, seed=seed + i), {"arm-dynamics": None})
+        rig, series = simulate_hung(base, beaver, setup, h, (1.5, 0.25, -0.5), seconds=seconds, seed=seed + i,
+                                    position_error=(0.02, -0.02))
         path = d / f"swing{i}.mcap"
         with RecordingWriter(path, rig, {"driver": "simulation", "load_condition": "B",
                                          "pitch_attitude_deg": repr(att[0]), "yaw_attitude_deg": repr(att[1])}) as w:

@@ -15,6 +15,7 @@ from pathlib import Path
 from ..aircraft import conversion as cv
 from ..aircraft import scenario as sc
 from ..errors import StationError
+from ..rig import Rig
 from ..simulation.exact import simulate_exact
 from ..simulation.simulate import Truth
 from .aircraftfile import dump_aircraft
@@ -47,12 +48,7 @@ def write_campaign(directory: Path, *, seconds: float = 20.0, seed: int = 0,
     setup, hungs = sc.campaign(DEMO_AIRCRAFT, list(attitudes), DEMO_PARTS, DEMO_WEIGHT, load_condition=load_condition)
     paths = []
     for i, h in enumerate(hungs):
-        rig, imu = sc.rig_for(base, h, IMU_IN_A)
-        rig = parse_rig(dump_rig(rig) + "\n" + dump_aircraft(setup), "campaign-rig.toml")
-        values = dict(beaver.values)
-        values.update({k: h.swing[k] for k in ("r", "e", "Iy_B", "Iz_B", "Iyz_B", "Ix_B", "Ixy_B", "Ixz_B")})
-        values.update(imu)
-        series = simulate_exact(rig, Truth(values, seconds=seconds, seed=seed + i), {"arm-dynamics": None})
+        rig, series = simulate_hung(base, beaver, setup, h, IMU_IN_A, seconds=seconds, seed=seed + i)
         path = directory / f"{load_condition}-{sc.attachment_name(h.pitch_deg, h.yaw_deg)}.mcap"
         with RecordingWriter(path, rig, {"driver": "simulation", "source": "station demo --aircraft",
                                          "seed": str(seed + i), "physics": "exact", "load_condition": load_condition,
@@ -63,6 +59,20 @@ def write_campaign(directory: Path, *, seconds: float = 20.0, seed: int = 0,
             progress(f"swing {i + 1}/{len(hungs)}: pitch {h.pitch_deg:+g} deg, yaw {h.yaw_deg:g} deg -> {path}")
         paths.append(path)
     return paths
+
+
+def simulate_hung(base: Rig, truth: Truth, setup, hung: sc.Hung, imu_in_a: tuple[float, float, float], *,
+                  seconds: float, seed: int, position_error: tuple[float, float] = (0.0, 0.0)):
+    """One attitude's rig file (base's, with the attitude's mass and IMU installation and the
+    campaign's [aircraft] tables `setup`) and its swing of `seconds` [s] simulated with the rig's
+    exact physics (the preset's arms): (Rig, ImuSeries). truth : the base swing's values (damping,
+    initial state, ...), its body values replaced by the hung attitude's."""
+    rig, imu = sc.rig_for(base, hung, imu_in_a, position_error=position_error)
+    rig = parse_rig(dump_rig(rig) + "\n" + dump_aircraft(setup), "campaign-rig.toml")
+    values = dict(truth.values)
+    values.update({k: hung.swing[k] for k in ("r", "e", "Iy_B", "Iz_B", "Iyz_B", "Ix_B", "Ixy_B", "Ixz_B")})
+    values.update(imu)
+    return rig, simulate_exact(rig, Truth(values, seconds=seconds, seed=seed), {"arm-dynamics": None})
 
 
 def demo_truth() -> dict[str, float]:
