@@ -79,8 +79,11 @@ def limit_kernel_threads() -> int | None:
         n = max(int(os.environ["STATION_KERNEL_THREADS"]), 1)
     except (KeyError, ValueError):
         return None
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(n))
-    if "numba" in sys.modules:
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_NUM_THREADS", str(n))
+    else:
+        # numba read NUMBA_NUM_THREADS when it loaded: changing it now makes its next compile fail
+        # ("Cannot set NUMBA_NUM_THREADS to a different value once the threads have been launched")
         numba = sys.modules["numba"]
         try:
             numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
