@@ -36,3 +36,43 @@ def test_kernel_threads_limited_after_numba_loaded_and_a_fresh_compile_still_wor
     lines = proc.stdout.strip().splitlines()
     assert lines[-2] == "value 10.0 threads 1", lines
     assert lines[-1] == "later 2.0", lines
+
+
+def _station(args, env, cwd):
+    return subprocess.run([sys.executable, "-m", "station.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_a_first_run_on_an_empty_kernel_cache_says_it_compiles(tmp_path):
+    """A fitting command on an empty kernel cache says, before it starts, that it compiles once and
+    that `station compile` does it ahead; with kernels in the cache, or for a command that compiles
+    nothing, it says nothing of it."""
+    empty = tmp_path / "empty"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(empty))
+    proc = _station(["fit", str(tmp_path / "none.mcap")], env, tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines()[0].startswith("compiling the station's kernels (once"), proc.stderr
+    assert "station compile" in proc.stderr.splitlines()[0]
+    assert len(proc.stderr.strip().splitlines()) == 2   # the note, then the one-line error
+    proc = _station(["list", str(tmp_path)], env, tmp_path)
+    assert "compiling" not in proc.stderr
+    full = tmp_path / "full" / "model_x"
+    full.mkdir(parents=True)
+    (full / "kernel.nbi").write_bytes(b"")
+    proc = _station(["fit", str(tmp_path / "none.mcap")], dict(os.environ, NUMBA_CACHE_DIR=str(full.parent)),
+                    tmp_path)
+    assert proc.returncode == 2 and "compiling" not in proc.stderr, proc.stderr
+
+
+def test_station_compile_runs_every_step_and_leaves_kernels_in_the_cache(tmp_path):
+    """`station compile` (the README's install step) on the station's own cache: every step, the
+    cache it filled named, and kernels in it (a warm cache makes this quick; bench/first_fit.py
+    measures it on an empty one)."""
+    proc = _station(["compile"], dict(os.environ), tmp_path)
+    assert proc.returncode == 0, proc.stderr[-400:]
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("kernel cache: ")
+    assert [ln.split("]")[0].strip() for ln in lines[1:5]] == ["[1/4", "[2/4", "[3/4", "[4/4"]
+    assert lines[-1].startswith("kernels compiled and cached in ")
+    cache = Path(lines[0].split(": ", 1)[1])
+    assert any(cache.rglob("*.nbi"))

@@ -25,9 +25,41 @@ def cli() -> None:
     """Aircraft c.g. and inertia from one swing in a bifilar pendulum rig."""
 
 
+def cache_directory() -> str:
+    """Where the compiled kernels are kept (NUMBA_CACHE_DIR as station._runtime set it)."""
+    import numba
+
+    return str(numba.config.CACHE_DIR or "numba's default (beside the package)")
+
+
+def cache_is_empty() -> bool:
+    """True if no compiled kernel is in the cache yet (the first fit will compile them)."""
+    import numba
+
+    if not numba.config.CACHE_DIR:   # numba's own place beside the package: not looked into
+        return False
+    d = Path(numba.config.CACHE_DIR)
+    return not (d.is_dir() and any(d.rglob("*.nbi")))
+
+
+COMPILING = {"calibrate", "demo", "diagnose", "fit", "inertia", "plan", "record", "replay", "report", "simulate"}
+"""The commands whose first run compiles the kernels (station compile does it ahead)."""
+
+
+def _note_first_compile(argv) -> None:
+    """Say so, once, when a command is about to compile the kernels into an empty cache."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in COMPILING or {"-h", "--help"} & set(args):
+        return
+    if cache_is_empty():
+        click.echo("compiling the station's kernels (once: about a minute; `station compile` does it ahead)",
+                   err=True)
+
+
 def main(argv=None) -> int:
     """Console entry point: run the CLI, turn StationError into one line and exit code 2."""
     try:
+        _note_first_compile(argv)
         rv = cli.main(args=argv, prog_name="station", standalone_mode=False)
         if isinstance(rv, int):  # click returns an Exit's code when not standalone
             return rv

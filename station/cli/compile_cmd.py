@@ -1,0 +1,66 @@
+"""`station compile`: compile the kernels once, ahead of the first fit, into the kernel cache.
+
+The propagation, observation and exact-physics kernels are compiled by numba on first use and kept
+in the kernel cache (station._runtime: a directory keyed by the compiled sources). With an empty
+cache the first fit of a fresh install pays that compile (about a minute of CPU on this project's
+2-core machine); `station compile` pays it ahead, at install (the README's first command runs it),
+by running every kernel once: a short exact-physics swing with massive arms (the simulator's
+kernels), its fit by the default model with arm dynamics (the complex-step kernels of the extended
+family), by the linear model (the tangent-linear kernels) and a linear-physics simulation.
+A second run finds everything cached and takes a second or two.
+"""
+from __future__ import annotations
+
+import time
+
+import click
+
+from .main import cache_directory, cli
+
+
+def _steps():
+    """(label, function) of every compile step, in order."""
+    from ..estimation import FitOptions, fit
+    from ..io.presets import load_preset, preset_truth
+    from ..simulation import simulate
+    from ..simulation.exact import simulate_exact
+
+    rig = load_preset("beaver")
+    truth = preset_truth("beaver")
+    held: dict = {}
+
+    def exact():
+        held["series"] = simulate_exact(rig, truth, {"arm-dynamics": None}, seed=0, seconds=8.0)
+
+    def default():
+        fit(held["series"], rig, model="linear+nonlinear-kinematics+arm-dynamics", options=FitOptions(max_iterations=1))
+
+    def linear():
+        fit(held["series"], rig, model="linear", options=FitOptions(max_iterations=1))
+
+    def linear_physics():
+        simulate(rig, truth, seed=0, seconds=8.0)
+
+    return [("exact physics (the simulator)", exact),
+            ("the default model (complex-step sensitivities)", default),
+            ("the linear model (tangent-linear sensitivities)", linear),
+            ("linear physics (the simulator)", linear_physics)]
+
+
+@cli.command("compile")
+def compile_cmd() -> None:
+    """Compile the kernels into the kernel cache now, so that the first fit starts at once.
+
+    Run once after installing (about a minute the first time; a second or two when they are
+    already compiled). The cache is keyed by the kernels' sources: after an update the station
+    compiles again (here, or on its first fit)."""
+    click.echo(f"kernel cache: {cache_directory()}")
+    total = time.perf_counter()
+    cpu = time.process_time()
+    for k, (label, step) in enumerate(_steps(), start=1):
+        t0 = time.perf_counter()
+        click.echo(f"  [{k}/4] {label} ...", nl=False)
+        step()
+        click.echo(f" {time.perf_counter() - t0:.1f} s")
+    click.echo(f"kernels compiled and cached in {time.perf_counter() - total:.1f} s "
+               f"({time.process_time() - cpu:.1f} s of CPU)")
