@@ -153,8 +153,9 @@ def _arm_rotation(u: np.ndarray) -> np.ndarray:
 def initial_state(model: mujoco.MjModel, s0: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """MuJoCo's (qpos, qvel) at the station's state s0 (8): the arms along P' - P and Q' - Q, not
     spinning about their own axes, the plane at R_IB with the rates omega_B."""
-    x, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(np.dtype(float))
-    state_kinematics(np.asarray(s0, float), p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+    wk = _work(np.dtype(float))
+    state_kinematics(np.asarray(s0, float), p, wk)
+    x, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = wk[:15]
     R_o, d = p[0], p[1]
     vP, vQ = JP @ xd, JQ @ xd                      # velocities of P', Q' in F_I
     uP = (Pp - np.array([0.0, -d, 0.0])) / R_o

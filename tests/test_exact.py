@@ -38,9 +38,9 @@ def lagrangian():
 
 
 def kinematics(s, p):
-    x, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = exact._work(np.dtype(float))
-    exact.state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
-    return x, xd
+    wk = exact._work(np.dtype(float))
+    exact.state_kinematics(s, p, wk)
+    return wk[exact.W_X], wk[exact.W_XD]
 
 
 @pytest.mark.parametrize("amplitude", [0.3, 0.05, 1e-3])
@@ -127,8 +127,9 @@ def test_arms_keep_their_length_along_a_large_swing():
     assert np.abs(states[:, 2]).max() > 0.1 or np.abs(states[:, 0]).max() > 0.05   # a large swing
     worst = 0.0
     for s in states[::50]:
-        x, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = exact._work(np.dtype(float))
-        exact.state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+        wk = exact._work(np.dtype(float))
+        exact.state_kinematics(s, p, wk)
+        Pp, Qp = wk[exact.W_PP], wk[exact.W_QP]
         for low, up in ((Pp, (0.0, -p[1], 0.0)), (Qp, (0.0, p[1], 0.0))):
             worst = max(worst, abs(np.linalg.norm(low - np.array(up)) - p[0]))
     assert worst < 1e-12, worst

@@ -113,42 +113,70 @@ def _solve(Amat, bvec):
 
 @numba.njit(cache=True)
 def _point(rho, R, JO, dJO, Jw, dJw, w, J, dJ):
-    """J (3,6) and dJ (3) of the body point rho (3, F_B from O): v = J x', a = J x'' + dJ, in F_I."""
-    dt = R.dtype
-    # R [rho x] Jw and R (dJw x rho + w x (w x rho))
-    c = np.empty((3, 6), dtype=dt)
-    for k in range(6):
-        c[0, k] = rho[1] * Jw[2, k] - rho[2] * Jw[1, k]
-        c[1, k] = rho[2] * Jw[0, k] - rho[0] * Jw[2, k]
-        c[2, k] = rho[0] * Jw[1, k] - rho[1] * Jw[0, k]
-    wr = np.empty(3, dtype=dt)
-    wr[0] = w[1] * rho[2] - w[2] * rho[1]
-    wr[1] = w[2] * rho[0] - w[0] * rho[2]
-    wr[2] = w[0] * rho[1] - w[1] * rho[0]
-    t = np.empty(3, dtype=dt)
-    t[0] = dJw[1] * rho[2] - dJw[2] * rho[1] + w[1] * wr[2] - w[2] * wr[1]
-    t[1] = dJw[2] * rho[0] - dJw[0] * rho[2] + w[2] * wr[0] - w[0] * wr[2]
-    t[2] = dJw[0] * rho[1] - dJw[1] * rho[0] + w[0] * wr[1] - w[1] * wr[0]
+    """J (3,6) and dJ (3) of the body point rho (3, F_B from O): v = J x', a = J x'' + dJ, in F_I.
+
+    R [rho x] Jw and R (dJw x rho + w x (w x rho)), in scalars (no work arrays: this runs seven
+    times a step)."""
+    wr0 = w[1] * rho[2] - w[2] * rho[1]
+    wr1 = w[2] * rho[0] - w[0] * rho[2]
+    wr2 = w[0] * rho[1] - w[1] * rho[0]
+    t0 = dJw[1] * rho[2] - dJw[2] * rho[1] + w[1] * wr2 - w[2] * wr1
+    t1 = dJw[2] * rho[0] - dJw[0] * rho[2] + w[2] * wr0 - w[0] * wr2
+    t2 = dJw[0] * rho[1] - dJw[1] * rho[0] + w[0] * wr1 - w[1] * wr0
     for i in range(3):
-        dJ[i] = dJO[i]
-        for j in range(3):
-            dJ[i] += R[i, j] * t[j]
-        for k in range(6):
+        acc = dJO[i]
+        acc += R[i, 0] * t0
+        acc += R[i, 1] * t1
+        acc += R[i, 2] * t2
+        dJ[i] = acc
+    for k in range(6):
+        c0 = rho[1] * Jw[2, k] - rho[2] * Jw[1, k]
+        c1 = rho[2] * Jw[0, k] - rho[0] * Jw[2, k]
+        c2 = rho[0] * Jw[1, k] - rho[1] * Jw[0, k]
+        for i in range(3):
             acc = JO[i, k]
-            for j in range(3):
-                acc -= R[i, j] * c[j, k]
+            acc -= R[i, 0] * c0
+            acc -= R[i, 1] * c1
+            acc -= R[i, 2] * c2
             J[i, k] = acc
 
 
+# The work arrays (`_work`): what state_kinematics fills, then scratch of _dynamics, imu_at and the
+# callers in station.model.forcing. Indices into the tuple:
+W_X, W_XD, W_XDD, W_R, W_JW, W_DJW, W_W, W_JG, W_DJG, W_JP, W_DJP, W_JQ, W_DJQ, W_PP, W_QP = range(15)
+W_O, W_JO, W_DJO, W_K, W_RHS, W_I, W_V, W_A2, W_B2, W_JI, W_KP, W_V4, W_J24 = range(15, 28)
+
+
 @numba.njit(cache=True)
-def state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp):
-    """Fill x, xd (6) from the state s (8) (R, phi exact; R', phi' from A x' = 0), and the rotation,
-    rates and the points G, P', Q' there: Jacobians and bias accelerations in F_I, positions of P', Q'."""
-    dt = s.dtype
-    kp = np.empty(2, dtype=dt)
+def _work(dt):
+    """The work arrays of the exact kinematics, dynamics and outputs, of number type dt: allocated
+    once per trajectory and reused at every step (numba puts every array on the heap, and the ~50
+    small arrays a step allocated cost more than their arithmetic). The first 15 are what
+    state_kinematics fills (x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, P', Q'); then O, JO,
+    dJO of the body origin, and scratch (W_* above)."""
+    return (np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty((3, 3), dtype=dt),
+            np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
+            np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
+            np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt),
+            np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt),       # O, JO, dJO
+            np.empty((8, 8), dtype=dt), np.empty(8, dtype=dt), np.empty((3, 3), dtype=dt),  # K, rhs, I
+            np.empty((8, 3), dtype=dt),                                                     # 3-vectors
+            np.empty((2, 2), dtype=dt), np.empty(2, dtype=dt), np.empty((3, 6), dtype=dt),  # A2, b2, JI
+            np.empty(2, dtype=dt), np.empty((2, 4), dtype=dt), np.empty((2, 4), dtype=dt))  # kp, 4-vectors, jac_o
+
+
+@numba.njit(cache=True)
+def state_kinematics(s, p, wk):
+    """Fill wk's x, xd (6) from the state s (8) (R, phi exact; R', phi' from A x' = 0), and the
+    rotation, rates and the points G, P', Q' there: Jacobians and bias accelerations in F_I,
+    positions of P', Q', and the body origin's O, JO, dJO (wk: `_work`)."""
+    x, xd, R, Jw, dJw, w = wk[W_X], wk[W_XD], wk[W_R], wk[W_JW], wk[W_DJW], wk[W_W]
+    JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = wk[W_JG], wk[W_DJG], wk[W_JP], wk[W_DJP], wk[W_JQ], wk[W_DJQ], wk[W_PP], wk[W_QP]
+    O, JO, dJO = wk[W_O], wk[W_JO], wk[W_DJO]
+    kp = wk[W_KP]
     kp[0] = p[0]
     kp[1] = p[1]
-    dep = np.empty(2, dtype=dt)
+    dep = wk[W_B2]
     exact_dependent(s[:4], kp, dep)
     x[0] = dep[0]
     x[5] = dep[1]
@@ -157,10 +185,8 @@ def state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, 
         xd[1 + k] = s[4 + k]
     xd[0] = 0.0
     xd[5] = 0.0
-    O = np.empty(3, dtype=dt)
-    JO = np.empty((3, 6), dtype=dt)
-    dJO = np.empty(3, dtype=dt)
-    rho = np.zeros(3, dtype=dt)
+    rho = wk[W_V][0]
+    arm = wk[W_V][1]
     for rep in range(2):
         # pass 0: the Jacobians (independent of xd) give A; solve A x' = 0 for R', phi'; pass 1: biases
         exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
@@ -178,11 +204,12 @@ def state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, 
             Pp[i] = O[i] - p[1] * R[i, 1]
             Qp[i] = O[i] + p[1] * R[i, 1]
         if rep == 0:
-            A2 = np.empty((2, 2), dtype=dt)
-            rhs = np.zeros(2, dtype=dt)
+            A2 = wk[W_A2]
+            rhs = wk[W_B2]
+            rhs[0] = 0.0
+            rhs[1] = 0.0
             for n in range(2):
                 J = JP if n == 0 else JQ
-                arm = np.empty(3, dtype=dt)
                 for i in range(3):
                     arm[i] = (Pp[i] if n == 0 else Qp[i])
                 arm[1] += p[1] if n == 0 else -p[1]      # minus the upper hinge (0, -d, 0) or (0, d, 0)
@@ -206,53 +233,75 @@ def state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, 
 
 
 @numba.njit(cache=True)
-def _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp):
-    """The exact accelerations xdd (6) at the state s (8), from the kinematics (state_kinematics)."""
-    dt = s.dtype
-    state_kinematics(s, p, x, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+def _dynamics(s, p, fc, wk):
+    """The exact accelerations wk's xdd (6) at the state s (8), from the kinematics (state_kinematics)."""
+    state_kinematics(s, p, wk)
+    xd, xdd, R, Jw, dJw, w = wk[W_XD], wk[W_XDD], wk[W_R], wk[W_JW], wk[W_DJW], wk[W_W]
+    JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = wk[W_JG], wk[W_DJG], wk[W_JP], wk[W_DJP], wk[W_JQ], wk[W_DJQ], wk[W_PP], wk[W_QP]
     g = p[4]
     mk = p[11]
     mg = p[12]
-    I = np.empty((3, 3), dtype=dt)
+    I = wk[W_I]
     I[0, 0] = p[5]
     I[1, 1] = p[6]
     I[2, 2] = p[7]
     I[0, 1] = I[1, 0] = -p[8]
     I[0, 2] = I[2, 0] = -p[9]
     I[1, 2] = I[2, 1] = -p[10]
-    Iw = np.zeros(3, dtype=dt)
-    Ia = np.zeros(3, dtype=dt)
+    Iw, Ia, gyro, vB, FI, arm = wk[W_V][0], wk[W_V][1], wk[W_V][2], wk[W_V][3], wk[W_V][4], wk[W_V][5]
+    for i in range(3):
+        Iw[i] = 0.0
+        Ia[i] = 0.0
+        vB[i] = 0.0
     for i in range(3):
         for j in range(3):
             Iw[i] += I[i, j] * w[j]
             Ia[i] += I[i, j] * dJw[j]
-    gyro = np.empty(3, dtype=dt)   # I dJw + w x I w
+    # I dJw + w x I w
     gyro[0] = Ia[0] + w[1] * Iw[2] - w[2] * Iw[1]
     gyro[1] = Ia[1] + w[2] * Iw[0] - w[0] * Iw[2]
     gyro[2] = Ia[2] + w[0] * Iw[1] - w[1] * Iw[0]
-    # damping of eq. (4) at the c.g., body axes
-    vB = np.zeros(3, dtype=dt)
+    # damping of eq. (4) at the c.g., body axes: v_B = R^T (JG x')
+    vG = wk[W_V][6]
+    for j in range(3):
+        acc = 0.0 * g
+        for k in range(6):
+            acc += JG[j, k] * xd[k]
+        vG[j] = acc
     for i in range(3):
         for j in range(3):
-            for k in range(6):
-                vB[i] += R[j, i] * JG[j, k] * xd[k]
+            vB[i] += R[j, i] * vG[j]
     fx = _law(vB[0], fc[0], fc[4])
     fy = _law(vB[1], fc[1], fc[5])
     fn = _law(w[2], fc[2], fc[6])
     fm = _law(w[1], fc[3], fc[7])
-    FI = np.empty(3, dtype=dt)
     for i in range(3):
         FI[i] = R[i, 0] * fx + R[i, 1] * fy
-    K = np.zeros((8, 8), dtype=dt)
-    rhs = np.zeros(8, dtype=dt)
-    for a_ in range(6):
+    K = wk[W_K]
+    rhs = wk[W_RHS]
+    for i in range(8):
+        rhs[i] = 0.0
+        for j in range(8):
+            K[i, j] = 0.0
+    # the mass matrix JG^T JG + mk (JP^T JP + JQ^T JQ) + Jw^T I Jw: symmetric, with I Jw once
+    IJw = wk[W_JI]
+    for i in range(3):
         for c in range(6):
             acc = 0.0 * g
+            for j in range(3):
+                acc += I[i, j] * Jw[j, c]
+            IJw[i, c] = acc
+    for a_ in range(6):
+        for c in range(a_, 6):
+            acc = 0.0 * g
+            arms = 0.0 * g
             for i in range(3):
-                acc += JG[i, a_] * JG[i, c] + mk * (JP[i, a_] * JP[i, c] + JQ[i, a_] * JQ[i, c])
-                for j in range(3):
-                    acc += Jw[i, a_] * I[i, j] * Jw[j, c]
+                acc += JG[i, a_] * JG[i, c] + Jw[i, a_] * IJw[i, c]
+                arms += JP[i, a_] * JP[i, c] + JQ[i, a_] * JQ[i, c]
+            acc += mk * arms
             K[a_, c] = acc
+            K[c, a_] = acc
+    for a_ in range(6):
         bias = 0.0 * g
         for i in range(3):
             bias += JG[i, a_] * dJG[i] + Jw[i, a_] * gyro[i] + mk * (JP[i, a_] * dJP[i] + JQ[i, a_] * dJQ[i])
@@ -266,7 +315,6 @@ def _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp
     for n in range(2):
         J = JP if n == 0 else JQ
         dJ = dJP if n == 0 else dJQ
-        arm = np.empty(3, dtype=dt)
         for i in range(3):
             arm[i] = (Pp[i] if n == 0 else Qp[i])
         arm[1] += p[1] if n == 0 else -p[1]
@@ -288,29 +336,23 @@ def _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp
     _solve(K, rhs)
     for k in range(6):
         xdd[k] = rhs[k]
-    return K
-
-
-@numba.njit(cache=True)
-def _work(dt):
-    return (np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty((3, 3), dtype=dt),
-            np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
-            np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
-            np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt))
 
 
 @numba.njit(cache=True)
 def accelerations(s, p, fc, xdd):
     """The exact accelerations xdd (6) [x''] of the state s (8) (q'' = xdd[1:5]); fills xdd."""
-    x, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(s.dtype)
-    _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
+    wk = _work(s.dtype)
+    _dynamics(s, p, fc, wk)
+    for k in range(6):
+        xdd[k] = wk[W_XDD][k]
 
 
 @numba.njit(cache=True)
 def rhs(s, p, fc):
     """ds/dt (8) of the state s (8): [q', q''] with the exact q''."""
-    xdd = np.empty(6, dtype=s.dtype)
-    accelerations(s, p, fc, xdd)
+    wk = _work(s.dtype)
+    _dynamics(s, p, fc, wk)
+    xdd = wk[W_XDD]
     out = np.empty(8, dtype=s.dtype)
     for k in range(4):
         out[k] = s[4 + k]
@@ -322,40 +364,37 @@ def rhs(s, p, fc):
 def imu_outputs(s, p, fc, c_mb, bias, y):
     """The six IMU outputs y (6) in F_M of the state s (8): rates C_MB omega_B, specific forces
     C_MB (R_IB^T (J_I x'' + dJ_I) - g R_IB^T e_z), plus bias (6); fills y."""
-    dt = s.dtype
-    x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
-    _dynamics(s, p, fc, x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
-    imu_at(x, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y)
+    _imu_outputs(s, p, fc, c_mb, bias, y, _work(s.dtype))
 
 
 @numba.njit(cache=True)
-def imu_at(x, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y):
-    """The IMU outputs y (6) in F_M of the body at x, xd, xdd (6 each) with rotation R, rate
-    Jacobian Jw and bias dJw, rates w (state_kinematics): C_MB omega_B and
-    C_MB (R_IB^T (J_I x'' + dJ_I) - g R_IB^T e_z), plus bias (6)."""
-    dt = x.dtype
-    kp = np.empty(2, dtype=dt)
-    kp[0] = p[0]
-    kp[1] = p[1]
-    O = np.empty(3, dtype=dt)
-    JO = np.empty((3, 6), dtype=dt)
-    dJO = np.empty(3, dtype=dt)
-    exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
-    rho = np.empty(3, dtype=dt)
+def _imu_outputs(s, p, fc, c_mb, bias, y, wk):
+    """imu_outputs with the work arrays wk (`_work`) given."""
+    _dynamics(s, p, fc, wk)
+    imu_at(p, wk, c_mb, bias, y)
+
+
+@numba.njit(cache=True)
+def imu_at(p, wk, c_mb, bias, y):
+    """The IMU outputs y (6) in F_M of the body at wk's x, xd, xdd (6 each) with rotation R, rate
+    Jacobian Jw and bias dJw, rates w and the origin's O, JO, dJO (as state_kinematics left them):
+    C_MB omega_B and C_MB (R_IB^T (J_I x'' + dJ_I) - g R_IB^T e_z), plus bias (6)."""
+    xdd, R, Jw, dJw, w = wk[W_XDD], wk[W_R], wk[W_JW], wk[W_DJW], wk[W_W]
+    JO, dJO = wk[W_JO], wk[W_DJO]
+    rho, dJI, aI, fb = wk[W_V][0], wk[W_V][1], wk[W_V][2], wk[W_V][3]
     rho[0] = p[13]
     rho[1] = p[14]
     rho[2] = p[15]
-    JI = np.empty((3, 6), dtype=dt)
-    dJI = np.empty(3, dtype=dt)
+    JI = wk[W_JI]
     _point(rho, R, JO, dJO, Jw, dJw, w, JI, dJI)
-    aI = np.empty(3, dtype=dt)
     for i in range(3):
         acc = dJI[i]
         for k in range(6):
             acc += JI[i, k] * xdd[k]
         aI[i] = acc
     aI[2] -= p[4]
-    fb = np.zeros(3, dtype=dt)
+    for i in range(3):
+        fb[i] = 0.0
     for i in range(3):
         for j in range(3):
             fb[i] += R[j, i] * aI[j]
@@ -367,8 +406,9 @@ def observe_states(states, p, fc, c_mb, bias):
     """IMU outputs (N, 6) in F_M for states (N, 8)."""
     n = states.shape[0]
     y = np.empty((n, 6), dtype=states.dtype)
+    wk = _work(states.dtype)
     for i in range(n):
-        imu_outputs(states[i], p, fc, c_mb, bias, y[i])
+        _imu_outputs(states[i], p, fc, c_mb, bias, y[i], wk)
     return y
 
 

@@ -21,7 +21,8 @@ import numba
 import numpy as np
 
 from .equations import damping, observe_sample
-from .exact import N_FORCING, TAU_EPS, _dynamics, _solve, _work, imu_at, state_kinematics
+from .exact import (N_FORCING, TAU_EPS, W_A2, W_B2, W_DJP, W_DJQ, W_J24, W_JP, W_JQ, W_PP, W_QP, W_V, W_V4,
+                    W_XD, W_XDD, _dynamics, _solve, _work, imu_at, state_kinematics)
 
 # layout of the per-member coefficient vector g (constants travel in it, not as compiled globals:
 # numba's cache would keep another module's old value)
@@ -55,15 +56,14 @@ def pack(R_o, mu, kappa, M, A_o, Minv_o, jac_o, p, fc) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _exact_remainder(x, jac, dc, g, r, xdd):
-    """r (4) = q''_exact(x) - q''_lin,R_o(x); xdd (6): the exact x'' (filled)."""
-    dt = x.dtype
+def _exact_remainder(x, jac, dc, g, r, wk):
+    """r (4) = q''_exact(x) - q''_lin,R_o(x); wk's xdd (6): the exact x'' (filled; wk: exact._work)."""
     p = g[G_P:G_FC]
     fc = g[G_FC:]
-    xx, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
-    _dynamics(x, p, fc, xx, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
-    wo = np.empty(4, dtype=dt)
-    jac_o = np.empty((2, 4), dtype=dt)
+    _dynamics(x, p, fc, wk)
+    xdd = wk[W_XDD]
+    wo = wk[W_V4][0]
+    jac_o = wk[W_J24]
     for i in range(2):
         for k in range(4):
             jac_o[i, k] = g[G_JACO + 4 * i + k]
@@ -77,11 +77,11 @@ def _exact_remainder(x, jac, dc, g, r, xdd):
 
 
 @numba.njit(cache=True, nogil=True)
-def remainder(x, jac, dc, g, r):
-    """r (4) = q''_exact(x) - q''_lin,R_o(x) if kappa != 0 (else zeros): the exact remainder."""
+def remainder(x, jac, dc, g, r, wk):
+    """r (4) = q''_exact(x) - q''_lin,R_o(x) if kappa != 0 (else zeros): the exact remainder
+    (wk: the work arrays of station.model.exact._work, reused from step to step)."""
     if g[G_KAPPA] != 0:
-        xdd = np.empty(6, dtype=x.dtype)
-        _exact_remainder(x, jac, dc, g, r, xdd)
+        _exact_remainder(x, jac, dc, g, r, wk)
     else:
         for i in range(4):
             r[i] = 0.0
@@ -101,30 +101,31 @@ def general_with(x, g, r, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def general(x, jac, dc, g, n):
+def general(x, jac, dc, g, n, wk):
     """Add the extensions' generalized forces to n (4), which holds eq. (4)'s damping of x (8)."""
-    r = np.empty(4, dtype=x.dtype)
-    remainder(x, jac, dc, g, r)
+    r = wk[W_V4][1]
+    remainder(x, jac, dc, g, r, wk)
     general_with(x, g, r, n)
 
 
 @numba.njit(cache=True)
-def _exact_output(x, qdd, g, c_mb, bias, y):
+def _exact_output(x, qdd, g, c_mb, bias, y, wk):
     """The exact IMU outputs y (6) of the state x (8) moving with the accelerations qdd (4)."""
-    dt = x.dtype
     p = g[G_P:G_FC]
-    xx, xd, _, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = _work(dt)
     # the kinematics, then the dependent accelerations from A x'' + a = 0
-    state_kinematics(x, p, xx, xd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp)
-    xdd = np.zeros(6, dtype=dt)
+    state_kinematics(x, p, wk)
+    xd, JP, dJP, JQ, dJQ, Pp, Qp = wk[W_XD], wk[W_JP], wk[W_DJP], wk[W_JQ], wk[W_DJQ], wk[W_PP], wk[W_QP]
+    xdd = wk[W_XDD]
+    xdd[0] = 0.0
+    xdd[5] = 0.0
     for k in range(4):
         xdd[1 + k] = qdd[k]
-    A2 = np.empty((2, 2), dtype=dt)
-    rhs = np.empty(2, dtype=dt)
+    A2 = wk[W_A2]
+    rhs = wk[W_B2]
+    arm = wk[W_V][6]
     for n_ in range(2):
         J = JP if n_ == 0 else JQ
         dJ = dJP if n_ == 0 else dJQ
-        arm = np.empty(3, dtype=dt)
         for i in range(3):
             arm[i] = Pp[i] if n_ == 0 else Qp[i]
         arm[1] += p[1] if n_ == 0 else -p[1]
@@ -150,41 +151,75 @@ def _exact_output(x, qdd, g, c_mb, bias, y):
     _solve(A2, rhs)
     xdd[0] = rhs[0]
     xdd[5] = rhs[1]
-    imu_at(xx, xd, xdd, p, R, Jw, dJw, w, c_mb, bias, y)
+    imu_at(p, wk, c_mb, bias, y)
+
+
+def member_groups(member: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The batch members ordered by trajectory (B,) and each trajectory's first place in that order
+    (K + 1,): observe_general works a trajectory at a time, its members together."""
+    order = np.argsort(member, kind="stable").astype(np.int64)
+    starts = np.searchsorted(member[order], np.arange(int(member.max(initial=-1)) + 2)).astype(np.int64)
+    return order, starts
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g):
+def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g, order, starts):
     """Eq. (6) with the extensions' forces and the exact output remainder, for states xs (K, N, 8);
     batch member b reads trajectory member[b]; per member as station.model.equations.observe, and g
     (B, G_LEN). ns (K, N, 4): the generalized forces at the states if known (from the propagation),
-    else an array of shape (0, 0, 4): they are computed. Returns y (B, N, 6) in F_M [rad/s, m/s^2]."""
+    else an array of shape (0, 0, 4): they are computed. Returns y (B, N, 6) in F_M [rad/s, m/s^2].
+
+    order, starts (member_groups): the members a trajectory at a time. Members of one trajectory
+    that differ only in the output's own parameters (IMU position and orientation, biases) share
+    the exact kinematics of each sample (state_kinematics and the dependent accelerations, the
+    costly part): only the IMU's own point (exact.imu_at) is evaluated per member. Shared only when
+    the kinematics' inputs are equal (state, R_o, d, r, e and q''), so the result is, bit for bit,
+    every member evaluated alone."""
     nb = member.shape[0]
     n_s = xs.shape[1]
     dt = xs.dtype
     y = np.empty((nb, n_s, 6), dtype=dt)
     known = ns.shape[0] > 0
-    for b in numba.prange(nb):
+    for gi in numba.prange(starts.shape[0] - 1):
         w = np.empty(4, dtype=dt)
         qdd = np.empty(4, dtype=dt)
+        q0 = np.empty(4, dtype=dt)
         ob = np.empty(3, dtype=dt)
         fb = np.empty(3, dtype=dt)
         ye = np.empty(6, dtype=dt)
-        kappa = g[b, G_KAPPA]
+        wk = _work(dt)
         for n in range(n_s):
-            x = xs[member[b], n]
-            if known:
-                for k in range(4):
-                    w[k] = ns[member[b], n, k]
-            else:
-                damping(x, jac[b], dc[b], w)
-                general(x, jac[b], dc[b], g[b], w)
-            observe_sample(x, w, A[b], Minv[b], pos[b], R_l[b], c_mb[b], bias[b], R_o[b], grav, qdd, ob, fb, y[b, n])
-            if kappa != 0:
-                _exact_output(x, qdd, g[b], c_mb[b], bias[b], ye)
-                # y_exact - y_lin,R_o: the lateral term of eq. (6) with R_o in place of R_l
-                dl = (R_o[b] - R_l[b]) * qdd[1]
-                for i in range(3):
-                    y[b, n, i] += kappa * (ye[i] - y[b, n, i])
-                    y[b, n, 3 + i] += kappa * (ye[3 + i] - y[b, n, 3 + i] + c_mb[b, i, 1] * dl)
+            have = -1   # the member whose kinematics wk holds at this sample
+            for j in range(starts[gi], starts[gi + 1]):
+                b = order[j]
+                x = xs[member[b], n]
+                if known:
+                    for k in range(4):
+                        w[k] = ns[member[b], n, k]
+                else:
+                    damping(x, jac[b], dc[b], w)
+                    general(x, jac[b], dc[b], g[b], w, wk)   # overwrites wk's kinematics
+                    have = -1
+                observe_sample(x, w, A[b], Minv[b], pos[b], R_l[b], c_mb[b], bias[b], R_o[b], grav, qdd, ob, fb,
+                               y[b, n])
+                kappa = g[b, G_KAPPA]
+                if kappa != 0:
+                    same = have >= 0
+                    if same:
+                        for k in range(4):
+                            if g[b, G_P + k] != g[have, G_P + k] or qdd[k] != q0[k]:
+                                same = False
+                    if same:
+                        imu_at(g[b, G_P:G_FC], wk, c_mb[b], bias[b], ye)
+                    else:
+                        _exact_output(x, qdd, g[b], c_mb[b], bias[b], ye, wk)
+                        if known:
+                            have = b
+                            for k in range(4):
+                                q0[k] = qdd[k]
+                    # y_exact - y_lin,R_o: the lateral term of eq. (6) with R_o in place of R_l
+                    dl = (R_o[b] - R_l[b]) * qdd[1]
+                    for i in range(3):
+                        y[b, n, i] += kappa * (ye[i] - y[b, n, i])
+                        y[b, n, 3 + i] += kappa * (ye[3 + i] - y[b, n, 3 + i] + c_mb[b, i, 1] * dl)
     return y

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from .equations import damping
+from .exact import _work
 from .forcing import general_with, remainder
 
 
@@ -133,11 +134,12 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_no
         wm = np.empty(4, dtype=np.complex128)
         wp = np.empty(4, dtype=np.complex128)
         rem = np.zeros(4, dtype=np.complex128)
+        wk = _work(np.complex128)
         for i in range(8):
             x[i] = cx[b, i]
         if first:
             if more:
-                remainder(x, jac[b], dc[b], gx[b], rem)
+                remainder(x, jac[b], dc[b], gx[b], rem, wk)
         else:
             for k in range(4):
                 wm[k] = cwm[b, k]
@@ -169,7 +171,7 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_no
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, start, xp)   # predictor
             damping(xp, jac[b], dc[b], wp)
             if more:
-                remainder(xp, jac[b], dc[b], gx[b], rem)
+                remainder(xp, jac[b], dc[b], gx[b], rem, wk)
                 general_with(xp, gx[b], rem, wp)
             _etd3_close(base, gam2[b], gam3[b], wm, w, wp, start, x)    # corrector
             for k in range(4):
