@@ -220,3 +220,22 @@ def test_the_status_line_is_rewritten_in_place_on_a_terminal_and_printed_plainly
     s.update("skipped", 1.0)
     s.update("two", 10.0)
     assert plain.getvalue() == "one\ntwo\n"
+
+
+def test_the_live_run_measures_each_result_delay_and_the_latency_while_fitting(tmp_path):
+    """run_live says, per fitted swing, how long after its end its result line came, and keeps the
+    read-to-viewer delays of the samples that arrived while a fit ran (bench/live_latency.py prints
+    them against the goals). The swing cut at 15 s, the device at 8x real time: the rest of the push
+    streams in while the swing is fitted."""
+    from station.live.session import run_live
+    latency: list[float] = []
+    summary = run_live("sim://beaver?speed=8&seed=3&seconds=41", load_preset("beaver"), out_path=tmp_path / "r.mcap",
+                       seconds=40.0, swing_seconds=15.0, rerun_mode="off", status_stream=None,
+                       result_stream=io.StringIO(), latency_log=latency)
+    ended = [e for e in summary.swings if e["status"] in ("fitted", "failed")]
+    assert ended and any(e["status"] == "fitted" for e in ended)
+    assert len(summary.result_delays) == len(ended)
+    assert all(math.isfinite(x) and x >= 0.0 for x in summary.result_delays)
+    assert summary.latency_fitting, "no sample arrived while a fit ran"
+    assert len(summary.latency_fitting) < len(latency) == summary.samples
+    assert set(summary.latency_fitting) <= set(latency)

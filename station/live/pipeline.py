@@ -66,6 +66,7 @@ MAX_SWING_SAMPLES = 30_000
 """the most samples in a swing (30 s at 1 kHz; a fit needs ~17 kB a sample, ~0.5 GB at this size)."""
 MAX_LENGTH = "max_length"   # the end reason of a swing closed at MAX_SWING_S or MAX_SWING_SAMPLES
 MAX_WAITING_FITS = 4
+LATENCY_KEPT = 200_000  # read-to-viewer delays kept while fits run (Pipeline.latency_fitting): 1.6 MB
 """live: swings at most that wait for the fit process (each up to MAX_SWING_SAMPLES samples)."""
 STOP_GRACE = 1.2
 """[s] of the fit process's CPU time that fits may still use once a stop is requested (Ctrl-C,
@@ -142,6 +143,13 @@ class Pipeline:
         self.model = model or default_model(rig)
         self.diagnose = diagnose
         self.latency_log = latency_log
+        self.latency_fitting: deque[float] = deque(maxlen=LATENCY_KEPT)
+        """The read-to-viewer delays [s] of the last LATENCY_KEPT samples logged while a fit ran or
+        waited (also in latency_log when that is given)."""
+        self.result_delays: list[float] = []
+        """Per fitted or failed swing, the wall time [s] from its end being detected (the fit
+        submitted as the sample that ended it was taken) to its result line."""
+        self._submitted: dict[int, float] = {}
         self.samples = 0
         self.rejected = 0
         self.t_first: float | None = None
@@ -266,6 +274,7 @@ class Pipeline:
                 error=f"not fitted: {waiting} swings were waiting for the fitter; {self._later(swing)}"))
             return
         self.viz.log_swing_state(swing.t_end, f"fitting swing {k}")
+        self._submitted[k] = time.monotonic()
         self._fits.append((k, swing, n, self.fitter.submit(series, self.rig, self.model, self.diagnose)))
 
     def _later(self, swing: Swing) -> str:
@@ -285,6 +294,8 @@ class Pipeline:
             self.status.clear()
             self.results.write(result_line(entry) + "\n")
             self.results.flush()
+        if entry["swing"] in self._submitted:
+            self.result_delays.append(time.monotonic() - self._submitted.pop(entry["swing"]))
 
     # -- housekeeping ----------------------------------------------------------------------------
 
@@ -340,10 +351,13 @@ class Pipeline:
         y = np.array(self._viz_y, dtype=float).reshape(t.size, 6)
         self._viz_t, self._viz_y = [], []
         self.viz.log_samples(t, y)
-        if self.latency_log is not None:
-            logged = time.monotonic()
-            for arrived, n in self._viz_arrivals:
+        logged = time.monotonic()
+        fitting = any(not f.done() for *_, f in self._fits)
+        for arrived, n in self._viz_arrivals:
+            if self.latency_log is not None:
                 self.latency_log.extend([logged - arrived] * n)
+            if fitting:
+                self.latency_fitting.extend([logged - arrived] * n)
         self._viz_arrivals = []
 
     def collect_fits(self, wait: bool = False) -> None:

@@ -64,6 +64,10 @@ class LiveSummary:
     error : one-line message when the device vanished or a storage fault ended the recording, else None
     storage_fault : the recording could not store every sample (disk full, file-size limit)
     viz_note : where the Rerun data went
+    result_delays : per fitted (or failed) swing, the wall time [s] from its end being detected to
+        its result line (live only)
+    latency_fitting : the read-to-viewer delays [s] of the samples logged while a fit ran or waited
+        (live only; the last station.live.pipeline.LATENCY_KEPT of them)
     """
 
     recording: Path | None
@@ -75,6 +79,8 @@ class LiveSummary:
     error: str | None = None
     viz_note: str = ""
     storage_fault: bool = False
+    result_delays: list[float] = field(default_factory=list)
+    latency_fitting: list[float] = field(default_factory=list)
 
     @property
     def exit_code(self) -> int:
@@ -342,6 +348,8 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     summary.samples = pipe.samples
     summary.counts = counts
     summary.swings = list(pipe.entries)
+    summary.result_delays = list(pipe.result_delays)
+    summary.latency_fitting = list(pipe.latency_fitting)
     summary.fits_path = fits_out if fits_out.exists() else None
     summary.viz_note = viz.note
     return summary
