@@ -70,7 +70,18 @@ def main() -> None:
                                rerun_target=str(Path(d) / "live.rrd"), status_stream=None, result_stream=None,
                                latency_log=latency)
             wall = time.perf_counter() - t0
-        fitted = [e for e in summary.swings if e.get("status") == "fitted"]
+            fitted = [e for e in summary.swings if e.get("status") == "fitted"]
+            again = []
+            if fitted:   # the same fits in this process, for the share of the delay that is the fit
+                from station.estimation import fit
+                from station.io.recording import read_recording
+                rec = read_recording(Path(d) / "live.mcap")
+                for e in fitted:
+                    part = rec.series.window(e["t_start"], e["t_end"])
+                    fit(part, rec.rig, model=model)   # the kernels loaded, as in the warm fit process
+                    f0 = time.perf_counter()
+                    res = fit(part, rec.rig, model=model)
+                    again.append((time.perf_counter() - f0, res.iterations))
         print(f"[{rate:g} Hz, {args.seconds:g} s paced, swings cut at {args.swing_seconds:g} s] {summary.samples} "
               f"samples in {wall:.1f} s, {len(summary.swings)} swings, {len(fitted)} fitted, stop: "
               f"{summary.stop_reason}; load average {os.getloadavg()[0]:.2f}")
@@ -78,6 +89,9 @@ def main() -> None:
         print(f"  latency overall:       {_ms(latency)}")
         delays = ", ".join(f"{x:.2f} s" for x in summary.result_delays) or "none"
         print(f"  result delay per swing (end detected -> result line): {delays}  (goal <= 0.3 s)")
+        if again:
+            print("  the same fits again in this process, warm, nothing else running: "
+                  + ", ".join(f"{w:.2f} s ({n} iterations)" for w, n in again))
 
 
 if __name__ == "__main__":

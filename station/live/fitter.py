@@ -96,6 +96,7 @@ def serve(niceness: int = 0) -> None:
     jobs = sys.stdin.buffer
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     import station.estimation  # noqa: F401 - loaded before the first job comes
+    _warm()
     while True:
         try:
             args = pickle.load(jobs)
@@ -107,6 +108,28 @@ def serve(niceness: int = 0) -> None:
             answer = (False, _picklable(e))
         pickle.dump(answer, answers, protocol=pickle.HIGHEST_PROTOCOL)
         answers.flush()
+
+
+WARM_MODELS = ("linear+nonlinear-kinematics+arm-dynamics", "linear")
+"""The fit process loads these models' kernels from the kernel cache when it starts (the complex-step
+kernels of the extended family and the linear model's tangent-linear ones): the first swing's fit
+then does not pay that load (~0.1 s) after the swing has ended."""
+
+
+def _warm() -> None:
+    """One Gauss-Newton iteration of each WARM_MODELS model on a short simulated swing, its result
+    dropped: the kernels are loaded (or, on an empty cache, compiled) while the first swing is still
+    being recorded. Never fails the process: a fit's own job would meet the same fault and say so."""
+    try:
+        from ..estimation import FitOptions, fit
+        from ..io.presets import load_preset, preset_truth
+        from ..simulation import simulate
+        rig = load_preset("beaver")
+        series = simulate(rig, preset_truth("beaver"), seed=0, seconds=8.0)
+        for model in WARM_MODELS:
+            fit(series, rig, model=model, options=FitOptions(max_iterations=1))
+    except Exception:  # noqa: BLE001 - a warm-up only
+        pass
 
 
 class FitWorker:

@@ -400,15 +400,16 @@ class Pipeline:
                 self._add_entry(swing_entry(k, swing.t_start, swing.t_end, swing.reason, n,
                                             status="failed", error=msg))
                 continue
-            self.viz.log_fit(result, self.rig, swing_index=k)
             entry = swing_entry(k, swing.t_start, swing.t_end, swing.reason, n, status="fitted",
                                 fit=fit_to_json(result, self.rig))
             if diagnosis is not None:
                 from ..diagnosis.report import diagnosis_to_json
-                self.viz.log_diagnosis(diagnosis, self.rig, swing_index=k)
                 entry["diagnosis"] = diagnosis_to_json(diagnosis, entry["fit"])
                 entry["diagnosis"].pop("fit")   # the entry's own fit is the diagnosis's final fit
-            self._add_entry(entry)
+            self._add_entry(entry)   # the result line first: the viewer's share (~50 ms) comes after
+            self.viz.log_fit(result, self.rig, swing_index=k)
+            if diagnosis is not None:
+                self.viz.log_diagnosis(diagnosis, self.rig, swing_index=k)
 
     def status_text(self, counts: Mapping[str, int], now: float) -> str:
         """samples, rate [1/s], bad/lost, elapsed [s], swing state."""
