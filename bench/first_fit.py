@@ -4,7 +4,8 @@ Every case runs in new processes on a new, empty kernel cache (NUMBA_CACHE_DIR i
 directory), as a fresh install has:
 
     compile      `station compile` (the README's first command runs it): wall and CPU [s]
-    first fit    a new interpreter's first fit of a 30 s Beaver swing after it, CPU and wall [s],
+    first fit    a new interpreter's first fit of a 30 s Beaver swing after it (the physics the model
+                 describes: the exact physics with the arms for the default model), CPU and wall [s],
                  against the same process's next (warm) fit, and the cache's file count before and
                  after (unchanged: the fit compiled nothing)
     demo         `station demo --rerun off` after it: wall and CPU [s]
@@ -39,7 +40,11 @@ from station.estimation import fit
 from station.io.presets import load_preset, preset_truth
 from station.simulation import simulate
 rig = load_preset("beaver")
-s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
+if "nonlinear-kinematics" in sys.argv[1].split("+"):   # the physics the model describes
+    from station.simulation.exact import simulate_exact
+    s = simulate_exact(rig, preset_truth("beaver"), {"arm-dynamics": None}, seed=1, seconds=30.0)
+else:
+    s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
 c1, t1 = time.process_time(), time.perf_counter()
 fit(s, rig, model=sys.argv[1])
 c2, t2 = time.process_time(), time.perf_counter()

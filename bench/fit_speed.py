@@ -6,7 +6,9 @@ scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobia
 and their ratio, first with the machine as it is, then with a CPU hog it starts itself (one busy
 process per core but one: the other core busy, as in the live station). Prints the machine, the
 BLAS and kernel threads and the load average beside every figure, and a fresh interpreter's first
-fit against its warm ones. Goals (issue 9): the station's fit at most 15 ms median idle and busy, at
+fit against its warm ones. The swing follows the physics the model describes (the exact physics
+with the rig file's arms for a model with nonlinear-kinematics, else the linear); the baseline
+always fits the linear model. Goals (issue 9): the station's fit at most 15 ms median idle and busy, at
 least 15x the baseline in the same run; a fresh process's first fit at most 50 ms over a warm one.
 
     python bench/fit_speed.py [--repeat N] [--no-busy] [--model NAME]
@@ -93,7 +95,12 @@ from station.io.presets import load_preset, preset_truth
 from station.simulation import simulate
 model = sys.argv[1]
 rig = load_preset("beaver")
-s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
+if "nonlinear-kinematics" in model.split("+"):
+    from station.simulation.exact import simulate_exact
+    s = simulate_exact(rig, preset_truth("beaver"), {"arm-dynamics": None} if rig.arm_mass else {}, seed=1,
+                       seconds=30.0)
+else:
+    s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
 t0 = time.perf_counter()
 fit(s, rig, model=model)
 first = time.perf_counter() - t0
@@ -127,7 +134,14 @@ def main() -> None:
     import numba
     rig = load_preset("beaver")
     truth = preset_truth("beaver")
-    series = simulate(rig, truth, seed=1, seconds=30.0)
+    # the physics the model describes: the exact physics (the rig file's arms swinging) for a model
+    # with nonlinear-kinematics, else the linear (a model fitted to another's physics creeps)
+    exact = "nonlinear-kinematics" in args.model.split("+")
+    if exact:
+        from station.simulation.exact import simulate_exact
+        series = simulate_exact(rig, truth, {"arm-dynamics": None} if rig.arm_mass else {}, seed=1, seconds=30.0)
+    else:
+        series = simulate(rig, truth, seed=1, seconds=30.0)
     fit(series, rig, model=args.model)  # compile and cache the numba kernels once
     blas = sorted({i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"})
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
@@ -147,7 +161,8 @@ def main() -> None:
             stop.set()
             for p in procs:
                 p.join()
-        print(f"[{label}: {hogs} CPU hog(s), load average {load:.2f}] swing: 30 s Beaver, {len(series)} samples, "
+        print(f"[{label}: {hogs} CPU hog(s), load average {load:.2f}] swing: 30 s Beaver "
+              f"({'exact' if exact else 'linear'} physics), {len(series)} samples, "
               f"{len(result.sigma)} free parameters, model {result.model}")
         print(f"  station fit (Gauss-Newton, exact sensitivities): median {t_fit * 1e3:.1f} ms over "
               f"{args.repeat} runs, {result.iterations} iterations, converged={result.converged}  (goal <= 15 ms)")
@@ -156,7 +171,8 @@ def main() -> None:
         for n in ("r", "Iy_B", "Iz_B"):
             print(f"    {n:5s} station {result.params[n].value:.6g}  baseline {est_b[n]:.6g}  "
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
-        print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x)")
+        other = "" if args.model == "linear" else " (the baseline fits the linear model: not the same problem)"
+        print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x){other}")
     first, warm = fresh_process(args.model)
     print(f"fresh process: first fit {first * 1e3:.0f} ms (kernels from the cache), then median "
           f"{warm * 1e3:.0f} ms: +{(first - warm) * 1e3:.0f} ms  (goal <= +50 ms; load average "

@@ -1,8 +1,11 @@
 """Benchmark: how a fit's time and memory grow with the record's length and the number of swings.
 
 Each size runs in a fresh subprocess (so one size's allocations cannot hide another's), which
-simulates the Beaver swing (the linear physics, cached under --cache), compiles the kernels on a
-short fit, then fits the swing once, timed, with its peak memory:
+simulates the Beaver swing (cached under --cache) in the physics the model describes (--physics auto:
+the exact physics with the rig file's arms for a model with nonlinear-kinematics, the default; the
+linear physics for the linear model; fitting a model to another model's physics leaves a coherent
+misfit that a long record's Gauss-Newton iterations creep along), compiles the kernels on a short
+fit, then fits the swing once, timed, with its peak memory:
 
     peak [MB]          the fit's peak resident set above what the process held before it (VmHWM
                        reset through /proc/self/clear_refs after the kernels are loaded: it counts
@@ -40,17 +43,23 @@ from station.estimation import fit, fit_joint
 from station.io.presets import load_preset, preset_truth
 from station.series import ImuSeries
 from station.simulation import simulate
+from station.simulation.exact import simulate_exact
 
 model, seconds, rate, swings, cache = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+physics = sys.argv[6]
 rig = load_preset("beaver")
 truth = preset_truth("beaver")
 
 def swing(seed):
-    path = Path(cache) / f"beaver-{seconds:g}s-{rate:g}Hz-{seed}.npz"
+    path = Path(cache) / f"beaver-{physics}-{seconds:g}s-{rate:g}Hz-{seed}.npz"
     if path.exists():
         z = np.load(path)
         return ImuSeries(t=z["t"], y=z["y"])
-    s = simulate(rig, replace(truth, rate=rate), seed=seed, seconds=seconds)
+    if physics == "exact":
+        s = simulate_exact(rig, replace(truth, rate=rate), {"arm-dynamics": None} if rig.arm_mass else {},
+                           seed=seed, seconds=seconds)
+    else:
+        s = simulate(rig, replace(truth, rate=rate), seed=seed, seconds=seconds)
     np.savez(path, t=s.t, y=s.y)
     return ImuSeries(t=s.t, y=s.y)
 
@@ -98,9 +107,17 @@ coloured-residual correction (RETAIN_BYTES, 8 MB, up to ~6,400 samples). Below i
 faster than the per-sample cost while these fill; the slope above it is the cost per sample."""
 
 
-def measure(model: str, seconds: float, rate: float, swings: int, cache: Path) -> dict:
+def physics_of(model: str, physics: str) -> str:
+    """--physics auto: the exact physics for a model with nonlinear-kinematics, else the linear."""
+    if physics != "auto":
+        return physics
+    return "exact" if "nonlinear-kinematics" in model.split("+") else "linear"
+
+
+def measure(model: str, seconds: float, rate: float, swings: int, cache: Path, physics: str) -> dict:
     """One size, in a fresh interpreter: the child's JSON line."""
-    out = subprocess.run([sys.executable, "-c", CHILD, model, str(seconds), str(rate), str(swings), str(cache)],
+    out = subprocess.run([sys.executable, "-c", CHILD, model, str(seconds), str(rate), str(swings), str(cache),
+                          physics],
                          capture_output=True, text=True, check=False)
     if out.returncode != 0:
         raise SystemExit(f"size {seconds:g} s at {rate:g} Hz x {swings}: the child failed:\n{out.stderr[-2000:]}")
@@ -121,7 +138,10 @@ def main() -> None:
     ap.add_argument("--swings", default="1,2,4,8,16", help="swings of 30 s at 20 Hz in a joint fit ('' to skip)")
     ap.add_argument("--max-samples", type=int, default=400_000, help="skip sizes above this many samples")
     ap.add_argument("--cache", default="/tmp/station-scaling", help="simulated swings are kept here")
+    ap.add_argument("--physics", choices=["auto", "exact", "linear"], default="auto",
+                    help="the simulated swings' physics (auto: the one the model describes)")
     args = ap.parse_args()
+    physics = physics_of(args.model, args.physics)
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     import numba
@@ -131,7 +151,7 @@ def main() -> None:
                "kernels": numba.get_num_threads()}
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}; threads {threads}")
-    print(f"date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model {args.model}; load average "
+    print(f"date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model {args.model}, {physics} physics; load average "
           f"{os.getloadavg()[0]:.2f} at start")
     print(f"{'length':>8} {'rate':>7} {'samples':>8} {'free':>5} {'iter':>5} {'wall':>8} {'cpu':>8} "
           f"{'peak':>10} {'per sample':>11} {'base':>7} {'load':>5}")
@@ -141,7 +161,7 @@ def main() -> None:
             if seconds * rate > args.max_samples:
                 print(f"{seconds:7g}s {rate:5g}Hz  skipped ({seconds * rate:.0f} samples > --max-samples)")
                 continue
-            r = measure(args.model, seconds, rate, 1, cache)
+            r = measure(args.model, seconds, rate, 1, cache, physics)
             rows.append(r)
             print(f"{seconds:7g}s {rate:5g}Hz {r['samples']:8d} {r['free']:5d} {r['iterations']:5d} "
                   f"{r['wall']:7.2f}s {r['cpu']:7.2f}s {r['peak'] / 1e6:10.1f}MB "
@@ -169,10 +189,11 @@ def main() -> None:
         print(f"joint fit, swings of 30 s at 20 Hz ({args.model}):")
         jrows = []
         for k in swings:
-            r = measure(args.model, 30.0, 20.0, k, cache)
+            r = measure(args.model, 30.0, 20.0, k, cache, physics)
             jrows.append((k, r))
-            print(f"  {k:3d} swings {r['samples']:7d} samples  wall {r['wall']:7.2f} s  cpu {r['cpu']:7.2f} s  "
-                  f"peak {r['peak'] / 1e6:8.1f} MB  load {r['load']:.2f}", flush=True)
+            goal = "  (goal for 8 swings: <= 0.2 s)" if k == 8 else ""
+            print(f"  {k:3d} swings {r['samples']:7d} samples  {r['iterations']:3d} iterations  wall {r['wall']:7.2f} s  "
+                  f"cpu {r['cpu']:7.2f} s  peak {r['peak'] / 1e6:8.1f} MB  load {r['load']:.2f}{goal}", flush=True)
         if len(jrows) >= 2:
             _, b = slope([k for k, _ in jrows], [r["cpu"] for _, r in jrows])
             lk = np.log([k for k, _ in jrows])
