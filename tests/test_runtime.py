@@ -76,3 +76,15 @@ def test_station_compile_runs_every_step_and_leaves_kernels_in_the_cache(tmp_pat
     assert lines[-1].startswith("kernels compiled and cached in ")
     cache = Path(lines[0].split(": ", 1)[1])
     assert any(cache.rglob("*.nbi"))
+
+
+def test_station_compile_says_when_the_cache_kept_nothing(monkeypatch, capsys):
+    """A cache that keeps nothing (a read-only directory, a full disk: numba's writes fail quietly,
+    station._runtime): `station compile` still compiles, exits 0 (the station works, compiling in
+    each process) and says in one line that the kernels were not kept and what to do."""
+    from station.cli import compile_cmd, main
+    monkeypatch.setattr(compile_cmd, "cache_is_empty", lambda: True)
+    assert main(["compile"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: kernels compiled in ")
+    assert "could not keep them" in err[0] and "NUMBA_CACHE_DIR" in err[0]

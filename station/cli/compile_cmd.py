@@ -15,7 +15,7 @@ import time
 
 import click
 
-from .main import cache_directory, cli
+from .main import cache_directory, cache_is_empty, cli
 
 
 def _steps():
@@ -62,5 +62,10 @@ def compile_cmd() -> None:
         click.echo(f"  [{k}/4] {label} ...", nl=False)
         step()
         click.echo(f" {time.perf_counter() - t0:.1f} s")
-    click.echo(f"kernels compiled and cached in {time.perf_counter() - total:.1f} s "
-               f"({time.process_time() - cpu:.1f} s of CPU)")
+    took = f"{time.perf_counter() - total:.1f} s ({time.process_time() - cpu:.1f} s of CPU)"
+    if cache_is_empty():
+        click.echo(f"warning: kernels compiled in {took} but the cache could not keep them (read-only or full "
+                   "disk?): every new process compiles them again; set NUMBA_CACHE_DIR to a writable directory",
+                   err=True)
+        return
+    click.echo(f"kernels compiled and cached in {took}")
