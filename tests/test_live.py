@@ -239,3 +239,35 @@ def test_the_live_run_measures_each_result_delay_and_the_latency_while_fitting(t
     assert summary.latency_fitting, "no sample arrived while a fit ran"
     assert len(summary.latency_fitting) < len(latency) == summary.samples
     assert set(summary.latency_fitting) <= set(latency)
+
+
+def test_a_fit_process_warmed_for_the_rig_keeps_its_process_and_gives_the_same_fit(monkeypatch):
+    """prestart(rig, model) loads the model's kernels in the fit process before the first swing
+    ends (a warm-up job); the fit that follows runs in that same process (a warm-up's answer once
+    read as a dead process started a second, cold one) and equals the fit made here bit for bit."""
+    from station.estimation import fit
+    from station.live import fitter as fitter_mod
+    from station.simulation import simulate
+    rig = load_preset("beaver")
+    series = simulate(rig, preset_truth("beaver"), seed=2, seconds=20.0)
+    model = "linear+nonlinear-kinematics+arm-dynamics"
+    started = []
+    real_start = fitter_mod._start
+
+    def counting(*args, **kwargs):
+        started.append(1)
+        return real_start(*args, **kwargs)
+
+    monkeypatch.setattr(fitter_mod, "_start", counting)
+    worker = fitter_mod.FitWorker()
+    try:
+        worker.prestart(rig, model)
+        remote, _ = worker.submit(series, rig, model).result(timeout=600)
+        again, _ = worker.submit(series, rig, model).result(timeout=600)
+    finally:
+        worker.close()
+    assert len(started) == 1
+    here = fit(series, rig, model=model)
+    for res in (remote, again):
+        assert {p.name: p.value for p in res.params} == {p.name: p.value for p in here.params}
+        assert res.sigma == here.sigma

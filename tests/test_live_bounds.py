@@ -32,7 +32,7 @@ class _NoFits:
         f.set_exception(FitError("not fitted in this test"))
         return f
 
-    def prestart(self) -> None:
+    def prestart(self, rig=None, model=None) -> None:
         pass
 
     def abandon(self) -> None:

@@ -57,11 +57,40 @@ COACH_JOB = "coach"
 """The first item of a coach job (a fit job's first item is the series)."""
 
 
+WARM_JOB = "warm"
+"""The first item of a warm-up job: (WARM_JOB, rig, model)."""
+
+
+def _warm(rig, model: str) -> bool:
+    """Load the compiled kernels of `model` and of the linear model (the start values') from the
+    kernel cache: one pass of their sensitivities over 5 s of 20 Hz samples at the model's default
+    parameter values, the outputs dropped. The first swing's fit then does not pay the load
+    (0.1-0.2 s) after the swing has ended. Nothing else is imported (no simulator, no files): the
+    process holds what its first fit would hold. Never fails: a fit meeting the same fault says so.
+    Answers True (the dispatcher takes an answer of None for a process that died)."""
+    try:
+        import numpy as np
+
+        from ..model import get_variant
+        t = np.arange(100) * 0.05
+        for name in dict.fromkeys((model, "linear")):
+            variant = get_variant(name)
+            ps = variant.default_parameters(rig)
+            for _ in variant.sensitivity_blocks(ps.values(), ps.free_names(), t, rig):
+                pass
+    except Exception:  # noqa: BLE001 - a warm-up only
+        pass
+    return True
+
+
 def _run(args: tuple):
-    """A job's answer: the coach's Coaching for a COACH_JOB, else the fit of `_job`."""
+    """A job's answer: the coach's Coaching for a COACH_JOB, True for a WARM_JOB (the kernels
+    loaded), else the fit of `_job`."""
     if isinstance(args[0], str) and args[0] == COACH_JOB:
         from ..diagnosis.coach import coach
         return coach(*args[1:])
+    if isinstance(args[0], str) and args[0] == WARM_JOB:
+        return _warm(*args[1:])
     return _job(*args)
 
 
@@ -96,7 +125,6 @@ def serve(niceness: int = 0) -> None:
     jobs = sys.stdin.buffer
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     import station.estimation  # noqa: F401 - loaded before the first job comes
-    _warm()
     while True:
         try:
             args = pickle.load(jobs)
@@ -108,28 +136,6 @@ def serve(niceness: int = 0) -> None:
             answer = (False, _picklable(e))
         pickle.dump(answer, answers, protocol=pickle.HIGHEST_PROTOCOL)
         answers.flush()
-
-
-WARM_MODELS = ("linear+nonlinear-kinematics+arm-dynamics", "linear")
-"""The fit process loads these models' kernels from the kernel cache when it starts (the complex-step
-kernels of the extended family and the linear model's tangent-linear ones): the first swing's fit
-then does not pay that load (~0.1 s) after the swing has ended."""
-
-
-def _warm() -> None:
-    """One Gauss-Newton iteration of each WARM_MODELS model on a short simulated swing, its result
-    dropped: the kernels are loaded (or, on an empty cache, compiled) while the first swing is still
-    being recorded. Never fails the process: a fit's own job would meet the same fault and say so."""
-    try:
-        from ..estimation import FitOptions, fit
-        from ..io.presets import load_preset, preset_truth
-        from ..simulation import simulate
-        rig = load_preset("beaver")
-        series = simulate(rig, preset_truth("beaver"), seed=0, seconds=8.0)
-        for model in WARM_MODELS:
-            fit(series, rig, model=model, options=FitOptions(max_iterations=1))
-    except Exception:  # noqa: BLE001 - a warm-up only
-        pass
 
 
 class FitWorker:
@@ -164,11 +170,14 @@ class FitWorker:
             self._wake()
         return future
 
-    def prestart(self) -> None:
-        """Start the fit process now, so that the first fit does not wait for it."""
+    def prestart(self, rig=None, model: str | None = None) -> None:
+        """Start the fit process now, so that the first fit does not wait for it; with the rig and
+        the model the fits will use, also load their kernels there (`_warm`)."""
         with self._lock:
             self._closed = False
             self._warm = True
+            if rig is not None and model is not None:
+                self._jobs.append((Future(), (WARM_JOB, rig, model)))
             self._wake()
 
     def cpu_seconds(self) -> float | None:

@@ -253,7 +253,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
     pipe = Pipeline(rig, writer, SwingDetector(opts), viz, fits_out, status, result_stream,
                     model, latency_log, diagnose=diagnose, max_waiting=MAX_WAITING_FITS,
                     stop_event=stop_event, source=out_path, coach=_coach(coach), coach_target=target_sigma)
-    pipe.fitter.prestart()
+    pipe.fitter.prestart(pipe.rig, pipe.model)
     q: queue.Queue = queue.Queue()
     reader = Reader(port, decoder, on_batch=lambda arrived, samples: q.put((arrived, samples)),
                     send_first=send_first)
@@ -404,7 +404,7 @@ def run_replay(recording_path: str | Path, speed: float | None = None, rerun_mod
     pipe = Pipeline(rec.rig, None, SwingDetector(opts, marks), viz, out, status, result_stream, model,
                     diagnose=diagnose, stop_event=stop_event, marks=marks, source=path,
                     coach=_coach(coach), coach_target=target_sigma)
-    pipe.fitter.prestart()
+    pipe.fitter.prestart(pipe.rig, pipe.model)
     s = rec.series
     order = np.argsort(s.t, kind="stable")
     t_all, t_acq_all, y_all = s.t[order].tolist(), s.t_acq[order].tolist(), s.y[order].tolist()
