@@ -58,7 +58,7 @@ def test_a_first_run_on_an_empty_kernel_cache_says_it_compiles(tmp_path):
     assert "compiling" not in proc.stderr
     full = tmp_path / "full" / "model_x"
     full.mkdir(parents=True)
-    (full / "kernel.nbi").write_bytes(b"")
+    (full / "kernel.nbc").write_bytes(b"")
     proc = _station(["fit", str(tmp_path / "none.mcap")], dict(os.environ, NUMBA_CACHE_DIR=str(full.parent)),
                     tmp_path)
     assert proc.returncode == 2 and "compiling" not in proc.stderr, proc.stderr
@@ -75,7 +75,7 @@ def test_station_compile_runs_every_step_and_leaves_kernels_in_the_cache(tmp_pat
     assert [ln.split("]")[0].strip() for ln in lines[1:5]] == ["[1/4", "[2/4", "[3/4", "[4/4"]
     assert lines[-1].startswith("kernels compiled and cached in ")
     cache = Path(lines[0].split(": ", 1)[1])
-    assert any(cache.rglob("*.nbi"))
+    assert any(cache.rglob("*.nbc"))
 
 
 def test_station_compile_says_when_the_cache_kept_nothing(monkeypatch, capsys):

@@ -39,7 +39,7 @@ def cache_is_empty() -> bool:
     if not numba.config.CACHE_DIR:   # numba's own place beside the package: not looked into
         return False
     d = Path(numba.config.CACHE_DIR)
-    return not (d.is_dir() and any(d.rglob("*.nbi")))
+    return not (d.is_dir() and any(d.rglob("*.nbc")))
 
 
 COMPILING = {"calibrate", "demo", "diagnose", "fit", "inertia", "plan", "record", "replay", "report", "simulate"}
