@@ -88,3 +88,33 @@ def test_station_compile_says_when_the_cache_kept_nothing(monkeypatch, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("warning: kernels compiled in ")
     assert "could not keep them" in err[0] and "NUMBA_CACHE_DIR" in err[0]
+
+
+def test_load_kernels_loads_what_a_fit_runs(tmp_path):
+    """station.estimation.load_kernels (the live fit process's warm-up) leaves the propagation,
+    output and tangent kernels loaded in a new process, and the fit that follows runs no kernel
+    that was not (every dispatcher's signatures are the same after the fit as before it)."""
+    body = ("import numba, json\n"
+            "from station.estimation import fit, load_kernels\n"
+            "from station.io.presets import load_preset, preset_truth\n"
+            "from station.simulation.exact import simulate_exact\n"
+            "from station.model import propagate, forcing, tangent, equations\n"
+            "rig = load_preset('beaver')\n"
+            "s = simulate_exact(rig, preset_truth('beaver'), {'arm-dynamics': None}, seed=1, seconds=10.0)\n"
+            "model = 'linear+nonlinear-kinematics+arm-dynamics'\n"
+            "kernels = {'_propagate3': propagate._propagate3, 'observe_general': forcing.observe_general,\n"
+            "           'propagate_tangent': tangent.propagate_tangent, 'observe_tangent': equations.observe_tangent}\n"
+            "def sigs():\n"
+            "    return {k: len(f.signatures) for k, f in kernels.items()}\n"
+            "before = sigs()\n"
+            "load_kernels(rig, model)\n"
+            "loaded = sigs()\n"
+            "fit(s, rig, model=model)\n"
+            "print(json.dumps([before, loaded, sigs()]))\n")
+    proc = subprocess.run([sys.executable, "-c", body], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-600:]
+    import json
+    before, loaded, after = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert all(n == 0 for n in before.values()), before
+    assert all(n >= 1 for n in loaded.values()), loaded
+    assert after == loaded

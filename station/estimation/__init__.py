@@ -11,7 +11,7 @@
 """
 from __future__ import annotations
 
-from .fitting import fit, fit_joint
+from .fitting import fit, fit_joint, load_kernels
 from .identifiability import (CorrelatedPair, DeterminedCombination, DroppedDirection, HeldDirection, Identifiability,
                               WeakLinearisation)
 from .problem import Problem, check_series
@@ -21,4 +21,4 @@ from .workflow import Mismatch, Selection, default_model, fit_swing, mismatch, s
 
 __all__ = ["CorrelatedPair", "DeterminedCombination", "DroppedDirection", "HeldDirection", "FitOptions", "FitResult", "Identifiability", "Iteration",
            "LabelledMatrix", "Problem", "Selection", "WeakLinearisation", "check_series", "fit", "fit_joint",
-           "fit_swing", "select", "Mismatch", "default_model", "mismatch"]
+           "fit_swing", "load_kernels", "select", "Mismatch", "default_model", "mismatch"]

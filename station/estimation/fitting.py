@@ -94,6 +94,20 @@ def _undetermined(sol: Solution, ps: ParameterSet, names: tuple[str, ...],
     return tuple(dropped), tuple(held)
 
 
+def load_kernels(rig: Rig, model: str) -> None:
+    """Load the compiled kernels a fit of `model` runs (from the kernel cache; compiled if it is
+    empty): one pass of its sensitivities and of the linear model's (the start values') over 5 s
+    of 20 Hz samples at the model's default parameter values, the outputs dropped. For a process
+    that fits later and must not pay the load then (the live fit process, while the first swing is
+    recorded)."""
+    t = np.arange(100) * 0.05
+    for name in dict.fromkeys((model, "linear")):
+        variant = get_variant(name)
+        ps = variant.default_parameters(rig)
+        for _ in variant.sensitivity_blocks(ps.values(), ps.free_names(), t, rig):
+            pass
+
+
 def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,
         options: FitOptions | None = None, progress: Callable[[Iteration], None] | None = None) -> FitResult:
     """Estimate the model's free parameters from one swing; returns a FitResult (inputs unchanged).

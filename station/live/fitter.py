@@ -62,22 +62,14 @@ WARM_JOB = "warm"
 
 
 def _warm(rig, model: str) -> bool:
-    """Load the compiled kernels of `model` and of the linear model (the start values') from the
-    kernel cache: one pass of their sensitivities over 5 s of 20 Hz samples at the model's default
-    parameter values, the outputs dropped. The first swing's fit then does not pay the load
-    (0.1-0.2 s) after the swing has ended. Nothing else is imported (no simulator, no files): the
-    process holds what its first fit would hold. Never fails: a fit meeting the same fault says so.
-    Answers True (the dispatcher takes an answer of None for a process that died)."""
+    """Load the compiled kernels a fit of `model` runs (station.estimation.load_kernels): the
+    first swing's fit then does not pay the load (0.1-0.2 s) after the swing has ended. Nothing
+    else is imported (no simulator, no files): the process holds what its first fit would hold.
+    Never fails: a fit meeting the same fault says so. Answers True (the dispatcher takes an
+    answer of None for a process that died)."""
     try:
-        import numpy as np
-
-        from ..model import get_variant
-        t = np.arange(100) * 0.05
-        for name in dict.fromkeys((model, "linear")):
-            variant = get_variant(name)
-            ps = variant.default_parameters(rig)
-            for _ in variant.sensitivity_blocks(ps.values(), ps.free_names(), t, rig):
-                pass
+        from ..estimation import load_kernels
+        load_kernels(rig, model)
     except Exception:  # noqa: BLE001 - a warm-up only
         pass
     return True
