@@ -37,14 +37,8 @@ FIRST = r"""
 import json, sys, time
 c0, t0 = time.process_time(), time.perf_counter()
 from station.estimation import fit
-from station.io.presets import load_preset, preset_truth
-from station.simulation import simulate
-rig = load_preset("beaver")
-if "nonlinear-kinematics" in sys.argv[1].split("+"):   # the physics the model describes
-    from station.simulation.exact import simulate_exact
-    s = simulate_exact(rig, preset_truth("beaver"), {"arm-dynamics": None}, seed=1, seconds=30.0)
-else:
-    s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
+from station.io.presets import model_physics, simulate_preset
+rig, s = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(sys.argv[1]))   # the model's own physics
 c1, t1 = time.process_time(), time.perf_counter()
 fit(s, rig, model=sys.argv[1])
 c2, t2 = time.process_time(), time.perf_counter()

@@ -27,9 +27,7 @@ import scipy.optimize
 
 from station.estimation import Problem, fit
 from station.model import get_variant
-from station.io.presets import load_preset
-from station.io.presets import preset_truth
-from station.simulation import simulate
+from station.io.presets import model_physics, simulate_preset
 from station.estimation.start import start_parameters
 
 
@@ -91,16 +89,9 @@ def run(series, rig, repeat: int, model: str) -> tuple[float, float, object, dic
 FRESH = r"""
 import json, sys, time
 from station.estimation import fit
-from station.io.presets import load_preset, preset_truth
-from station.simulation import simulate
+from station.io.presets import model_physics, simulate_preset
 model = sys.argv[1]
-rig = load_preset("beaver")
-if "nonlinear-kinematics" in model.split("+"):
-    from station.simulation.exact import simulate_exact
-    s = simulate_exact(rig, preset_truth("beaver"), {"arm-dynamics": None} if rig.arm_mass else {}, seed=1,
-                       seconds=30.0)
-else:
-    s = simulate(rig, preset_truth("beaver"), seed=1, seconds=30.0)
+rig, s = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(model))
 t0 = time.perf_counter()
 fit(s, rig, model=model)
 first = time.perf_counter() - t0
@@ -132,16 +123,8 @@ def main() -> None:
     args = ap.parse_args()
     from threadpoolctl import threadpool_info
     import numba
-    rig = load_preset("beaver")
-    truth = preset_truth("beaver")
-    # the physics the model describes: the exact physics (the rig file's arms swinging) for a model
-    # with nonlinear-kinematics, else the linear (a model fitted to another's physics creeps)
-    exact = "nonlinear-kinematics" in args.model.split("+")
-    if exact:
-        from station.simulation.exact import simulate_exact
-        series = simulate_exact(rig, truth, {"arm-dynamics": None} if rig.arm_mass else {}, seed=1, seconds=30.0)
-    else:
-        series = simulate(rig, truth, seed=1, seconds=30.0)
+    physics = model_physics(args.model)   # the physics the model describes
+    rig, series = simulate_preset("beaver", 30.0, seed=1, physics=physics)
     fit(series, rig, model=args.model)  # compile and cache the numba kernels once
     blas = sorted({i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"})
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
@@ -162,7 +145,7 @@ def main() -> None:
             for p in procs:
                 p.join()
         print(f"[{label}: {hogs} CPU hog(s), load average {load:.2f}] swing: 30 s Beaver "
-              f"({'exact' if exact else 'linear'} physics), {len(series)} samples, "
+              f"({physics} physics), {len(series)} samples, "
               f"{len(result.sigma)} free parameters, model {result.model}")
         print(f"  station fit (Gauss-Newton, exact sensitivities): median {t_fit * 1e3:.1f} ms over "
               f"{args.repeat} runs, {result.iterations} iterations, converged={result.converged}  (goal <= 15 ms)")

@@ -108,10 +108,9 @@ faster than the per-sample cost while these fill; the slope above it is the cost
 
 
 def physics_of(model: str, physics: str) -> str:
-    """--physics auto: the exact physics for a model with nonlinear-kinematics, else the linear."""
-    if physics != "auto":
-        return physics
-    return "exact" if "nonlinear-kinematics" in model.split("+") else "linear"
+    """--physics auto: the physics the model describes (station.io.presets.model_physics)."""
+    from station.io.presets import model_physics
+    return model_physics(model) if physics == "auto" else physics
 
 
 def measure(model: str, seconds: float, rate: float, swings: int, cache: Path, physics: str) -> dict:

@@ -44,6 +44,13 @@ def preset_truth(name: str = "beaver") -> "Truth":
     return load_truth(path)
 
 
+def model_physics(model: str) -> str:
+    """The physics a model describes, to simulate its swings in: "exact" for a model with
+    nonlinear-kinematics (the default one), else "linear" (a model fitted to another's physics
+    leaves a coherent misfit: biased values and slow, creeping convergence on long records)."""
+    return "exact" if "nonlinear-kinematics" in model.split("+") else "linear"
+
+
 def simulate_preset(name: str = "beaver", seconds: float = 30.0, seed: int = 0,
                     physics: str = "exact") -> tuple[Rig, "ImuSeries"]:
     """The built-in preset's rig and a simulated swing of `seconds` [s] with noise seed `seed`.
