@@ -21,25 +21,22 @@ from .main import cache_directory, cache_is_empty, cli
 def _steps():
     """(label, function) of every compile step, in order."""
     from ..estimation import FitOptions, fit
-    from ..io.presets import load_preset, preset_truth
-    from ..simulation import simulate
-    from ..simulation.exact import simulate_exact
+    from ..io.presets import simulate_preset
 
-    rig = load_preset("beaver")
-    truth = preset_truth("beaver")
     held: dict = {}
 
     def exact():
-        held["series"] = simulate_exact(rig, truth, {"arm-dynamics": None}, seed=0, seconds=8.0)
+        held["rig"], held["series"] = simulate_preset("beaver", 8.0, seed=0, physics="exact")
 
     def default():
-        fit(held["series"], rig, model="linear+nonlinear-kinematics+arm-dynamics", options=FitOptions(max_iterations=1))
+        fit(held["series"], held["rig"], model="linear+nonlinear-kinematics+arm-dynamics",
+            options=FitOptions(max_iterations=1))
 
     def linear():
-        fit(held["series"], rig, model="linear", options=FitOptions(max_iterations=1))
+        fit(held["series"], held["rig"], model="linear", options=FitOptions(max_iterations=1))
 
     def linear_physics():
-        simulate(rig, truth, seed=0, seconds=8.0)
+        simulate_preset("beaver", 8.0, seed=0, physics="linear")
 
     return [("exact physics (the simulator)", exact),
             ("the default model (complex-step sensitivities)", default),
