@@ -1,4 +1,4 @@
-"""The run-time set-up, once at import: where numba keeps the compiled kernels, and BLAS threads.
+"""The run-time set-up, once at import: where numba keeps the compiled kernels, BLAS threads, the allocator.
 
 BLAS threads. The station's matrices are small (a batch of 20 x 20 exponentials, 40 x 40
 information matrices): with OpenBLAS's default threads one batched `scipy.linalg.expm` of a fit
@@ -13,6 +13,17 @@ with the other core busy: bench/fit_speed.py on this project's 2-core machine (2
 a CPU hog; linear+nonlinear-kinematics 1.88 / 1.45 s idle, 2.23 / 1.85 s beside the hog. So they
 are left as they are; STATION_KERNEL_THREADS=N limits them (a user's NUMBA_NUM_THREADS wins), and
 the benchmarks print the count.
+
+Allocator. A 30 s fit allocates and frees a few arrays of 0.3-1 MB per evaluation (the tangent
+matrix, the sensitivities). glibc serves blocks above its mmap threshold (128 kB at first) with fresh
+pages and trims freed memory at the heap's top above its trim threshold, so every evaluation
+page-faulted ~2.5 MB anew: 640 faults, 1.5 ms of a 4.4 ms sensitivity pass on this project's
+machine (a virtual machine, where a fault is dear). With glibc's mmap threshold at 4 MiB and its
+trim threshold at 16 MiB (`tune_allocator`, at import) they come from the heap again: the linear
+model's 30 s Beaver fit went from 39 to 31 ms, the same arithmetic. At most 16 MiB freed memory stays
+with the process; larger arrays are mapped and returned as before. STATION_MALLOC=default, or the
+user's own MALLOC_MMAP_THRESHOLD_ / MALLOC_TRIM_THRESHOLD_, leave glibc's settings alone; other C
+libraries are not touched.
 
 Kernel cache. A directory keyed by the compiled sources' content. A cache that cannot be written
 (disk full, a file-size limit, a read-only directory) costs a compile in the next process, never the
@@ -69,6 +80,33 @@ def limit_blas() -> None:
         os.environ.setdefault(var, str(n))
     from threadpoolctl import threadpool_limits
     threadpool_limits(n, user_api="blas")
+
+
+MMAP_THRESHOLD = 4 << 20   # [bytes] glibc M_MMAP_THRESHOLD: blocks above it are mapped, not heap
+TRIM_THRESHOLD = 16 << 20  # [bytes] glibc M_TRIM_THRESHOLD: free heap top kept below it
+
+
+def tune_allocator() -> bool:
+    """Raise glibc's mmap and trim thresholds (MMAP_THRESHOLD, TRIM_THRESHOLD) so that the fits'
+    per-evaluation arrays reuse heap pages instead of faulting fresh ones. True if set; False on
+    another C library, with STATION_MALLOC=default, or where the user set glibc's own variables."""
+    if os.environ.get("STATION_MALLOC", "").lower() == "default":
+        return False
+    if any(v in os.environ for v in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")):
+        return False
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+        libc.gnu_get_libc_version   # glibc only: musl's mallopt ignores these
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
 
 
 def limit_kernel_threads() -> int | None:

@@ -1,10 +1,13 @@
-"""The run-time set-up (station._runtime): kernel threads whatever the import order."""
+"""The run-time set-up (station._runtime): kernel threads whatever the import order, the kernel
+cache, the allocator."""
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -118,3 +121,34 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
     assert all(n == 0 for n in before.values()), before
     assert all(n >= 1 for n in loaded.values()), loaded
     assert after == loaded
+
+
+CHURN = ("import resource, numpy as np, station\n"
+         "def churn():\n"
+         "    a = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+         "    for _ in range(50):\n"
+         "        xs = [np.ones(96_000) for _ in range(4)]   # 4 x 0.77 MB, as a sensitivity pass's arrays\n"
+         "        del xs\n"
+         "    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - a\n"
+         "churn()\n"
+         "print(churn())\n")
+
+
+@pytest.mark.skipif(not (sys.platform.startswith("linux") and hasattr(os, "confstr")
+                         and "glibc" in (os.confstr("CS_GNU_LIBC_VERSION") or "")),
+                    reason="the allocator tuning is glibc's")
+def test_the_fits_array_churn_reuses_heap_pages_after_import():
+    """A fit's evaluations allocate and free a few arrays of ~0.75 MB each. After `import station`
+    (station._runtime.tune_allocator) they reuse heap pages; with glibc's defaults
+    (STATION_MALLOC=default) every round page-faults them afresh (~190 faults a 0.77 MB array)."""
+    def faults(setting: str) -> int:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+        env["STATION_MALLOC"] = setting
+        proc = subprocess.run([sys.executable, "-c", CHURN], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0, proc.stderr[-600:]
+        return int(proc.stdout.split()[-1])
+
+    tuned, default = faults(""), faults("default")
+    assert default > 50 * 4 * 100, default      # the default faults most of every array's pages
+    assert tuned < 0.05 * default, (tuned, default)
