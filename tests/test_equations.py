@@ -305,3 +305,25 @@ def test_state_space_rhs_is_eq3(ref, damped):
             got = traj.rhs(0.0, x)
             want = np.concatenate([x[4:], accelerations(ref, case, x, damped=damped)])
             np.testing.assert_allclose(got, want, rtol=0, atol=RHS_RTOL * np.abs(want).max())
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-6, 0.01, 0.3, 1.0])
+def test_compiled_imu_orientation_is_the_frames_series_and_its_complex_step(scale):
+    """equations.imu_dcm (compiled, what LinearModel.dcm evaluates) against station.frames'
+    small_rotation(rho) dcm_from_euler(nominal): the values and the complex-step derivatives along
+    rho_x, rho_y, rho_z agree to rounding, real and complex, from rho = 0 to 1 rad."""
+    from station import frames
+    from station.model.contract import complex_step_batch
+    from station.model.equations import imu_dcm
+    rho = np.random.default_rng(7).normal(scale=scale, size=3)
+    names = ["rho_x_M", "rho_y_M", "rho_z_M"]
+    v, h = complex_step_batch(dict(zip(names, rho)), names)
+    r = np.stack([v[n] for n in names], -1)
+    nominal = frames.dcm_from_euler(0.4, -1.2, 2.5)
+    ref = frames.small_rotation(r) @ nominal
+    got = imu_dcm(r, nominal.astype(complex))
+    assert np.max(np.abs(got.real - ref.real)) < 1e-15
+    assert np.max(np.abs((got[1:].imag - ref[1:].imag) / h[:, None, None])) < 1e-15
+    assert np.max(np.abs(got[1:].imag / h[:, None, None])) > 0.1   # the derivatives are there
+    real = imu_dcm(np.ascontiguousarray(rho[None]), nominal)
+    assert real.dtype == np.float64 and np.max(np.abs(real[0] - ref[0].real)) < 1e-15

@@ -153,8 +153,13 @@ def test_moments_give_the_information_of_the_sensitivities(evaluated, monkeypatc
     kept = prob.moments(ps, free)[1]
     assert kept.S is not None and np.array_equal(kept.S, S)
     sub = kept.subset([3, 0])
-    assert np.array_equal(sub.M[:, 0, 1], kept.M[:, 3, 0])
-    assert sub.S is kept.S and np.array_equal(sub.P @ np.arange(len(free)), [3.0, 0.0])
+    Mi3, g3 = sub.information(R)
+    k = np.array([3, 0])
+    Mi_all, g_all = kept.information(R)
+    assert _rel(Mi3, Mi_all[np.ix_(k, k)]) < 1e-14 and _rel(g3, g_all[k]) < 1e-14
+    # S's rows follow: a matrix bilinear in S comes back in the subset's order
+    assert sub.S is kept.S and np.array_equal(np.diag(sub.mapped_back(np.diag(np.arange(len(free), dtype=float)))),
+                                              [3.0, 0.0])
 
 
 @pytest.mark.parametrize("block", [1, 50, 600])
@@ -219,9 +224,9 @@ def test_start_least_squares_in_blocks_is_the_whole_record(swing, monkeypatch):
 
 @pytest.mark.parametrize("retain", [None, 0.0])
 def test_a_joint_swing_never_pads_S_and_gives_the_padded_numbers(swing, monkeypatch, retain):
-    """In a joint fit a swing's moments and coloured middle term are mapped by P (its parameters onto
-    the global ones): the same numbers as from S padded to every global parameter, with S kept
-    (RETAIN_BYTES default) or computed again in blocks (0)."""
+    """In a joint fit a swing's moments and coloured middle term stay in its own parameters, placed
+    among the global ones only when asked for: the same numbers as from S padded to every global
+    parameter, with S kept (RETAIN_BYTES default) or computed again in blocks (0)."""
     from station.estimation.solver import SwingTerm
     if retain is not None:
         monkeypatch.setattr(problem_module, "RETAIN_BYTES", retain)
@@ -236,7 +241,8 @@ def test_a_joint_swing_never_pads_S_and_gives_the_padded_numbers(swing, monkeypa
     gvals["other#0"] = 0.0
     term = SwingTerm(prob, local, to_global)
     y0, mom = term.moments(gvals, free)
-    assert mom.M.shape == (6, len(free), len(free)) and (mom.S is None or mom.S.shape[0] == len(free) - 1)
+    k = len(free) - 1   # the swing's own free parameters: "other#0" is not among them
+    assert mom.M.shape == (6, k, k) and mom.size == len(free) and (mom.S is None or mom.S.shape[0] == k)
     y1, S_pad = term.evaluate(gvals, free)
     v = prob.residuals(y0)
     R = prob.noise_var(v)

@@ -108,17 +108,25 @@ class Problem:
         y = np.empty((N, 6))
         M = np.zeros((6, n, n))
         g = np.zeros((6, n))
-        S_all = np.empty((n, N, 6)) if keep else None
+        S_all = None
         for a, b, y0, S in self.blocks(values, free):
             y[a:b] = y0
             m = self.mask[a:b]
             v = np.where(m, self.ym[a:b] - y0, 0.0)
+            St = np.ascontiguousarray(np.moveaxis(S, 2, 0))   # (6, n, b - a): each channel's S_j at once
+            if not m.all():
+                St *= m.T[:, None, :]
             for j in range(6):
-                Sj = S[:, :, j] * m[:, j]
+                Sj = St[j]
                 M[j] += Sj @ Sj.T
                 g[j] += Sj @ v[:, j]
             if keep:
-                S_all[:, a:b] = S
+                if a == 0 and b == N:
+                    S_all = S   # one block: the variant's own array, not a copy
+                else:
+                    if S_all is None:
+                        S_all = np.empty((n, N, 6))
+                    S_all[:, a:b] = S
         return y, Moments(M, g, S_all)
 
     def residuals(self, y0: np.ndarray) -> np.ndarray:
@@ -143,50 +151,107 @@ RETAIN_BYTES = 8e6
 reuses them; a longer record's are computed once more, a block at a time, for it."""
 
 
+def place_matrix(local: np.ndarray, place: np.ndarray | None, n: int) -> np.ndarray:
+    """A (k, k) matrix of k parameters as the (n, n) matrix of n parameters among which they are at
+    `place` (k,) (None: 0..k-1), zero elsewhere: P local P^T for the selection P, without P."""
+    if place is None and n == local.shape[0]:
+        return local
+    at = np.arange(local.shape[0]) if place is None else place
+    out = np.zeros((n, n))
+    out[np.ix_(at, at)] = local
+    return out
+
+
 @dataclass
 class Moments:
-    """One swing's sensitivities S (n, N, 6) summed over its present samples, channel by channel:
+    """One swing's sensitivities S (k, N, 6) summed over its present samples, channel by channel:
 
-    M (6, n, n) : M_j = sum_i S_ij S_ij^T        b (6, n) : b_j = sum_i S_ij v_ij
+    M (6, k, k) : M_j = sum_i S_ij S_ij^T        b (6, k) : b_j = sum_i S_ij v_ij
     (v = y_m - y, the residuals at the same parameters). Eqs. (7)-(8)'s information and gradient for
-    noise variances R follow without S. Where S was small enough to keep, S holds it in the swing's
-    own parameters (n_local, N, 6) and P (n, n_local) maps them onto these moments' (None: the
-    identity): a joint fit's swing never holds S padded to every swing's parameters.
+    noise variances R follow without S. The k columns are the swing's own parameters: in a joint
+    fit, `place` (k,) gives each one's position among the n parameters these moments are of (None:
+    0..k-1, n = k), so no swing holds a matrix padded to every swing's parameters; the products
+    are placed when they are asked for, O(k^2) per swing (the padded P M P^T was O(n^2)). Where S
+    was small enough to keep, S holds it (n_S, N, 6) and `rows` (k,) gives each column's row of S
+    (None: 0..k-1). A general linear map of the parameters (a tie's chain rule, `mapped`) is
+    applied to M itself, and P (n, n_S) maps the kept S alike.
     """
 
     M: np.ndarray
     b: np.ndarray
     S: np.ndarray | None = None
+    place: np.ndarray | None = None
+    n: int | None = None
+    rows: np.ndarray | None = None
     P: np.ndarray | None = None
+
+    @property
+    def size(self) -> int:
+        """n: the parameters these moments are of."""
+        return self.M.shape[1] if self.n is None else self.n
+
+    def _placed(self) -> np.ndarray:
+        return np.arange(self.M.shape[1]) if self.place is None else self.place
+
+    def _identity(self) -> bool:
+        return self.place is None and self.size == self.M.shape[1]
+
+    def _matrix(self, local: np.ndarray) -> np.ndarray:
+        return local if self._identity() else place_matrix(local, self._placed(), self.size)
+
+    def _vector(self, local: np.ndarray) -> np.ndarray:
+        if self._identity():
+            return local
+        out = np.zeros(self.size)
+        out[self._placed()] = local
+        return out
 
     def information(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mi = sum_j M_j / R_j (n, n) and g = sum_j b_j / R_j (n,) (absent channels, R NaN, left out)."""
         ok = np.isfinite(R)
         w = np.where(ok, 1.0 / np.where(ok, R, 1.0), 0.0)
-        return np.tensordot(w, self.M, axes=1), w @ self.b
+        return self._matrix(np.tensordot(w, self.M, axes=1)), self._vector(w @ self.b)
 
     def influence(self) -> np.ndarray:
         """sqrt(sum S_k^2) over the present samples, per parameter (n,): as `influence`."""
-        return np.sqrt(np.einsum("jkk->k", self.M))
+        return self._vector(np.sqrt(np.einsum("jkk->k", self.M)))
 
     def subset(self, keep: Sequence[int]) -> "Moments":
-        """The moments of the parameters `keep` (indices), in that order."""
-        k = np.asarray(keep, dtype=np.intp)
-        P = np.eye(self.M.shape[1])[k] if self.P is None else self.P[k]
-        return Moments(self.M[:, k][:, :, k], self.b[:, k], self.S, None if self.S is None else P)
+        """The moments of the parameters `keep` (indices among the n), in that order."""
+        if self.P is not None:
+            k = np.asarray(keep, dtype=np.intp)
+            return Moments(self.M[:, k][:, :, k], self.b[:, k], self.S, P=self.P[k])
+        pos = np.full(self.size, -1, dtype=np.intp)
+        pos[np.asarray(keep, dtype=np.intp)] = np.arange(len(keep))
+        at = pos[self._placed()]
+        cols = np.flatnonzero(at >= 0)
+        rows = cols if self.rows is None else self.rows[cols]
+        return Moments(self.M[:, cols][:, :, cols], self.b[:, cols], self.S, at[cols], len(keep), rows)
 
-    def mapped(self, P: np.ndarray | None) -> "Moments":
-        """The moments of S' = P S (P (n', n), a linear map of the parameters: a joint fit's global
-        parameters, a tie's chain rule); None: the identity."""
-        if P is None:
+    def placed(self, place: np.ndarray | None, n: int) -> "Moments":
+        """These moments' k columns as the parameters `place` (k,) among n (a joint fit's global
+        parameters); None: the identity."""
+        if place is None and n == self.M.shape[1]:
             return self
+        return Moments(self.M, self.b, self.S, None if place is None else np.asarray(place, dtype=np.intp),
+                       n, self.rows)
+
+    def mapped(self, P: np.ndarray) -> "Moments":
+        """The moments of S' = P S (P (n', k), a linear map of these moments' parameters, e.g. a
+        tie's chain rule), M' = P M P^T (n' x n'); for moments of a swing's own S (no placement)."""
+        if not self._identity() or self.rows is not None or self.P is not None:
+            raise ValueError("a linear map applies to a swing's own moments")
         M = np.matmul(np.matmul(P[None], self.M), P.T[None])
-        return Moments(M, self.b @ P.T, self.S, None if self.S is None else (P if self.P is None else P @ self.P))
+        return Moments(M, self.b @ P.T, self.S, P=P)
 
     def mapped_back(self, local: np.ndarray) -> np.ndarray:
-        """A matrix bilinear in S (n_local, n_local), e.g. the coloured-residual middle term of the
-        kept S, in these moments' parameters: P local P^T."""
-        return local if self.P is None else self.P @ local @ self.P.T
+        """A matrix bilinear in S (n_S, n_S), e.g. the coloured-residual middle term of the kept S,
+        in these moments' parameters (n, n)."""
+        if self.P is not None:
+            return self.P @ local @ self.P.T
+        if self.rows is not None:
+            local = local[np.ix_(self.rows, self.rows)]
+        return self._matrix(local)
 
 
 CHUNK_SAMPLES = 4096

@@ -88,7 +88,7 @@ import numpy as np
 from ..errors import FitError
 from ..params import EXCLUDED, ParameterSet
 from .identifiability import DroppedDirection, HeldDirection
-from .problem import Moments, Problem
+from .problem import Moments, Problem, place_matrix
 from .result import Iteration
 
 
@@ -147,44 +147,53 @@ class SwingTerm:
     to_global: dict[str, str]
 
     def _local(self, gvals: dict[str, float], free: list[str]):
-        """This swing's parameter values, its free parameters (local names) and the map P
-        (len(free), len(lfree)) of its sensitivities onto the global free ones (S = P S_local; None:
-        every free parameter is this swing's, in order)."""
+        """This swing's parameter values, its free parameters (local names) and their map onto the
+        global free ones: their positions among them (len(lfree),) (None: every free parameter is
+        this swing's, in order), or, where a swing's parameters are functions of the global ones
+        (calibration.TiedSwingTerm), the linear map P (len(free), len(lfree)) with S = P S_local."""
         vals = {n: gvals[g] for n, g in self.to_global.items()}
         lfree = [n for n, g in self.to_global.items() if g in free]
         if [self.to_global[n] for n in lfree] == free:
             return vals, lfree, None
-        P = np.zeros((len(free), len(lfree)))
-        for k, n in enumerate(lfree):
-            P[free.index(self.to_global[n]), k] = 1.0
-        return vals, lfree, P
+        index = {g: k for k, g in enumerate(free)}
+        return vals, lfree, np.array([index[self.to_global[n]] for n in lfree], dtype=np.intp)
 
     def evaluate(self, gvals: dict[str, float], free: list[str], sens: bool = True):
         """y0 (N,6) and sensitivities (len(free), N, 6) to the global free parameters."""
-        vals, lfree, P = self._local(gvals, free)
+        vals, lfree, place = self._local(gvals, free)
         y0, S_local = self.prob.evaluate(vals, lfree, sens)
         if not sens:
             return y0, None
-        return y0, S_local if P is None else np.tensordot(P, S_local, axes=(1, 0))
+        if place is None:
+            return y0, S_local
+        if place.ndim == 2:
+            return y0, np.tensordot(place, S_local, axes=(1, 0))
+        S = np.zeros((len(free),) + S_local.shape[1:])
+        S[place] = S_local
+        return y0, S
 
     def moments(self, gvals: dict[str, float], free: list[str]):
         """y0 (N,6) and the sensitivities' moments (station.estimation.problem.Moments) in the
         global free parameters, a block of samples at a time."""
-        vals, lfree, P = self._local(gvals, free)
+        vals, lfree, place = self._local(gvals, free)
         y0, mom = self.prob.moments(vals, lfree)
-        return y0, mom.mapped(P)
+        if place is not None and place.ndim == 2:
+            return y0, mom.mapped(place)
+        return y0, mom.placed(place, len(free))
 
     def coloured_middle(self, gvals: dict[str, float], free: list[str], mom: Moments, v: np.ndarray) -> np.ndarray:
         """The coloured-residual middle term (coloured_middle) of this swing in the global free
-        parameters, from its own S (kept in `mom`, else computed once more a block at a time) mapped
-        by P: bilinear in S, so P mid P^T, never S padded to every swing's parameters."""
+        parameters, from its own S (kept in `mom`, else computed once more a block at a time),
+        placed among them: bilinear in S, never S padded to every swing's parameters."""
         R = self.prob.noise_var(v)
         if mom.S is not None:
             return mom.mapped_back(coloured_middle(mom.S, v, R, self.prob.mask))
-        vals, lfree, P = self._local(gvals, free)
+        vals, lfree, place = self._local(gvals, free)
         mid = coloured_middle_blocks(((a, b, S) for a, b, _, S in self.prob.blocks(vals, lfree)),
                                      len(lfree), v, R, self.prob.mask)
-        return mid if P is None else P @ mid @ P.T
+        if place is not None and place.ndim == 2:
+            return place @ mid @ place.T
+        return place_matrix(mid, place, len(free))
 
 
 @dataclass
@@ -317,7 +326,12 @@ def _acf_kernel(v: np.ndarray, R: np.ndarray, mask: np.ndarray, j: int) -> np.nd
     return acf[:L + 1] * (1.0 - lags / (L + 1.0))
 
 
-def coloured_middle(S, v, R, mask, rows: int = 4):
+COLOURED_BYTES = 4e6
+"""`coloured_middle` transforms as many parameters at a time as keep its temporaries within this
+many bytes [bytes] (at least 4): a 30 s swing's all at once, a long record's a few."""
+
+
+def coloured_middle(S, v, R, mask, rows: int | None = None):
     """Middle term sum_j (1/R_j^2) S_j^T T(rho_j) S_j of the coloured-residual covariance
     Cov_c = Mi^+ [middle] Mi^+ (Morelli & Klein), via FFT convolutions.
 
@@ -326,7 +340,8 @@ def coloured_middle(S, v, R, mask, rows: int = 4):
     (1 - |k|/(L+1)), which keep the correction positive semi-definite. Summing every lag of the
     sample autocorrelation instead gives sum_k rho(k) = (sum v)^2 / N, near zero once biases are
     fitted, and a corrected bound smaller than the Cramer-Rao bound even for white residuals.
-    rows : parameters transformed at a time (bounds the temporaries, not the result)
+    rows : parameters transformed at a time (bounds the temporaries, not the result); None: as many
+        as COLOURED_BYTES allow
     """
     n = S.shape[0]
     mid = np.zeros((n, n))
@@ -340,6 +355,8 @@ def coloured_middle(S, v, R, mask, rows: int = 4):
         Sj = S[:, :, j] * mask[None, :, j]
         m = 1 << int(np.ceil(np.log2(N + 2 * L + 1)))
         fk = np.fft.rfft(kern, m)[None]
+        if rows is None:
+            rows = max(4, int(COLOURED_BYTES // (48 * m)))   # a row's rfft, product and irfft
         # a few rows at a time: the transforms are m / N times the record's size each
         for a in range(0, n, rows):
             TS = np.fft.irfft(np.fft.rfft(Sj[a:a + rows], m, axis=1) * fk, m, axis=1)[:, L:L + N]

@@ -174,6 +174,62 @@ def observe_sample(x, w, A, Minv, pos, R_l, c_mb, bias, R_o, g, qdd, ob, fb, y):
 
 
 @numba.njit(cache=True)
+def imu_dcm(rho, nominal):
+    """C_MB = exp(-[rho x]) C_MB(nominal) (B, 3, 3) for rotation vectors rho (B, 3) [rad], complex
+    (complex-step members) or real: station.frames.small_rotation's Taylor series, summed member by
+    member to the same precision, compiled (the estimator evaluates it once per pass, its numpy form
+    took 0.4 ms of a 3.4 ms sensitivity pass). nominal (3, 3): the rig file's orientation."""
+    nb = rho.shape[0]
+    out = np.empty((nb, 3, 3), dtype=rho.dtype)
+    k = np.empty((3, 3), dtype=rho.dtype)
+    term = np.empty((3, 3), dtype=rho.dtype)
+    nxt = np.empty((3, 3), dtype=rho.dtype)
+    ser = np.empty((3, 3), dtype=rho.dtype)
+    for b in range(nb):
+        rx, ry, rz = rho[b, 0], rho[b, 1], rho[b, 2]
+        # k = -[rho x]
+        k[0, 0] = 0.0
+        k[0, 1] = rz
+        k[0, 2] = -ry
+        k[1, 0] = -rz
+        k[1, 1] = 0.0
+        k[1, 2] = rx
+        k[2, 0] = ry
+        k[2, 1] = -rx
+        k[2, 2] = 0.0
+        for i in range(3):
+            for j in range(3):
+                term[i, j] = 1.0 if i == j else 0.0
+                ser[i, j] = term[i, j]
+        for n in range(1, 30):
+            big_re = 0.0
+            big_im = 0.0
+            out_im = 0.0
+            for i in range(3):
+                for j in range(3):
+                    acc = term[i, 0] * k[0, j]
+                    for m in range(1, 3):
+                        acc += term[i, m] * k[m, j]
+                    nxt[i, j] = acc / n
+            for i in range(3):
+                for j in range(3):
+                    term[i, j] = nxt[i, j]
+                    ser[i, j] = ser[i, j] + term[i, j]
+                    big_re = max(big_re, abs(term[i, j].real))
+                    big_im = max(big_im, abs(term[i, j].imag))
+                    out_im = max(out_im, abs(ser[i, j].imag))
+            if big_re < 1e-17 and big_im <= 1e-17 * out_im:
+                break
+        for i in range(3):
+            for j in range(3):
+                acc = ser[i, 0] * nominal[0, j]
+                for m in range(1, 3):
+                    acc += ser[i, m] * nominal[m, j]
+                out[b, i, j] = acc
+    return out
+
+
+@numba.njit(cache=True)
 def to_imu_axes(c_mb, bias, omega, f, y):
     """The last step of eq. (6), shared with the exact model: y = [C_MB omega_B; C_MB f_B] + bias.
 
@@ -214,20 +270,21 @@ def observe(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
 
 @numba.njit(cache=True)
 def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_mb, bias, R_o, g,
-                    dpos, dR_l, dc_mb, dbias):
+                    dpos, dR_l, dc_mb, dbias, dest):
     """Eq. (6) at the samples, as `observe`, and its tangent.
 
     x (N,8) and dx (N,8,P): states and their tangents along the P propagated columns (structure
     columns first, S = dA.shape[0] of them, with dA, dMinv, djac (S,...)); ddc (8,P).
     The T >= P output columns carry dpos (3,T), dR_l (T,), dc_mb (T,3,3), dbias (6,T) (the
-    columns c >= P have dx = 0). Returns y (N,6) and dy (N,6,T) in F_M [rad/s, m/s^2].
+    columns c >= P have dx = 0). Returns y (N,6) and dy (T,N,6) in F_M [rad/s, m/s^2], column c's
+    derivative in dy[dest[c]] (dest (T,): the caller's order of the parameters).
     """
     n_s = x.shape[0]
     npc = dx.shape[2]
     ns = dA.shape[0]
     nt = dR_l.shape[0]
     y = np.empty((n_s, 6))
-    dy = np.empty((n_s, 6, nt))
+    dy = np.empty((nt, n_s, 6))
     w = np.empty(4)
     dw = np.empty((4, npc))
     dvx = np.empty(npc)
@@ -274,6 +331,6 @@ def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_m
                 for j in range(3):
                     dw_ += c_mb[i, j] * dob[j, c] + dc_mb[c, i, j] * ob[j]
                     df_ += c_mb[i, j] * dfb[j, c] + dc_mb[c, i, j] * fb[j]
-                dy[n, i, c] = dw_
-                dy[n, 3 + i, c] = df_
+                dy[dest[c], n, i] = dw_
+                dy[dest[c], n, 3 + i] = df_
     return y, dy

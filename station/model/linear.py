@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
+import functools
+
 import numpy as np
 
 from .. import frames
@@ -20,7 +22,7 @@ from ..params import EXCLUDED, FIXED, FREE, Parameter, ParameterSet
 from ..rig import Rig
 from . import generated
 from .contract import MEMBER_BYTES, STEP_BYTES, WHOLE_BYTES, Trajectory, Variant, batch, complex_step_batch
-from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STATES, STRUCTURE, damping_forces, observe
+from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STATES, STRUCTURE, damping_forces, imu_dcm, observe
 from .propagate import Grid, Propagation, propagate, unique_rows
 from .tangent import tangent_sensitivities
 
@@ -284,10 +286,19 @@ class LinearModel(Variant):
 
     def dcm(self, v: dict[str, np.ndarray], rig: Rig) -> np.ndarray:
         """C_MB (B,3,3): the small-rotation correction applied to the rig file's nominal orientation."""
-        psi, th, ph = np.radians(rig.imu_orientation_deg)
-        nominal = frames.dcm_from_euler(psi, th, ph)
         rho = np.stack([v["rho_x_M"], v["rho_y_M"], v["rho_z_M"]], -1)
-        return frames.small_rotation(rho) @ nominal
+        kind = np.complex128 if np.iscomplexobj(rho) else np.float64
+        return imu_dcm(np.ascontiguousarray(rho, dtype=kind),
+                       _nominal_dcm(tuple(float(a) for a in rig.imu_orientation_deg), kind))
+
+
+@functools.lru_cache(maxsize=64)
+def _nominal_dcm(orientation_deg: tuple[float, float, float], kind: type) -> np.ndarray:
+    """The rig file's nominal C_MB (3, 3) for its IMU orientation (psi, theta, phi) [deg], of number
+    type `kind` (imu_dcm's rho's); read-only, shared."""
+    c = np.ascontiguousarray(frames.dcm_from_euler(*np.radians(orientation_deg)), dtype=kind)
+    c.setflags(write=False)
+    return c
 
 
 @dataclass(frozen=True)

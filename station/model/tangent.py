@@ -20,7 +20,7 @@ dPhi, dGam_k, dA, dM^-1 and djac of the few structure parameters (r, e, Iy_B, Iz
 from complex step through station.model.linear.LinearModel.system and propagate.discretise3 on
 one member per parameter (Im(.)/h, exact); the initial state enters as unit columns of dX_0. The
 output equation (6) is differentiated analytically, including the parameters that only shape it
-(IMU orientation correction rho_M by complex step through frames.small_rotation, position, biases).
+(IMU orientation correction rho_M by complex step through equations.imu_dcm, position, biases).
 Samples off the grid are reached by the cubic Hermite interpolation of `LinearModel.outputs`,
 differentiated too: x' = F x + Gm w has the tangent dF x + F dx + dGm w + Gm dw.
 """
@@ -253,6 +253,6 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
     bias = np.array([values[n] for n in OUTPUT_BIAS], dtype=float)
     y, dy = observe_tangent(np.ascontiguousarray(x), np.ascontiguousarray(dx), A, Minv, jac, dc,
                             dA, dMinv, djac, ddc, pos, float(values["R_l"]), nominal(cmb), bias,
-                            float(rig.pendulum_length), G0, dpos, dR_l, dc_mb, dbias)
-    order = [cols.index(n) for n in free]
-    return y, np.ascontiguousarray(np.moveaxis(dy, 2, 0)[order])
+                            float(rig.pendulum_length), G0, dpos, dR_l, dc_mb, dbias,
+                            np.array([free.index(n) for n in cols], dtype=np.intp))
+    return y, dy
