@@ -65,8 +65,10 @@ class ParameterSet:
         return {n: p.value for n, p in self._p.items()}
 
     def with_values(self, values: dict[str, float]) -> "ParameterSet":
-        """A copy with some values replaced."""
-        return ParameterSet(replace(p, value=float(values[p.name])) if p.name in values else p
+        """A copy with some values replaced (the constructor called directly: dataclasses.replace
+        took a third of a joint fit's bookkeeping)."""
+        return ParameterSet(Parameter(p.name, float(values[p.name]), p.unit, p.status, p.reason, p.bounds,
+                                      p.description) if p.name in values else p
                             for p in self._p.values())
 
     def with_status(self, name: str, status: str, reason: str = "") -> "ParameterSet":

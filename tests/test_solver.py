@@ -339,3 +339,43 @@ def test_the_linearity_probe_is_one_for_a_quadratic_cost():
     singular = (d, U, np.where(np.arange(n) == k, 1e-12 * s.max(), s), Vt, keep)
     ((held, lam),) = solver._probe(singular, Mi, g, p0, 0.0, bounds, quadratic, n, opts)
     assert held == k and np.isinf(lam)
+
+
+# --- a joint fit's swings in threads ---------------------------------------------------------------
+
+def _joint_numbers(monkeypatch, threads: str):
+    from station.estimation import fit_joint
+    from station.simulation import simulate
+    monkeypatch.setenv("STATION_SWING_THREADS", threads)
+    rig = load_preset("beaver")
+    data = [(simulate(rig, preset_truth("beaver"), seed=seed, seconds=30.0), rig) for seed in (1, 2, 3)]
+    calls = []
+    original = solver.each_swing
+
+    def counting(fn, items, concurrent):
+        calls.append(concurrent)
+        return original(fn, items, concurrent)
+
+    monkeypatch.setattr(solver, "each_swing", counting)
+    res = fit_joint(data, "linear")
+    return ([(p.name, p.value) for r in res for p in r.params],
+            [sorted(r.sigma.items()) for r in res], [sorted(r.sigma_corrected.items()) for r in res], calls)
+
+
+def test_a_joint_fits_swings_in_threads_give_the_serial_numbers_bit_for_bit(monkeypatch):
+    """The swings of a joint fit are independent blocks: evaluated in threads (STATION_SWING_THREADS
+    = 3) the estimates, the Cramer-Rao and the corrected sigmas are those of the serial fit (= 1),
+    float for float, and the threads were used (the linear model's tangent path is concurrent)."""
+    threaded = _joint_numbers(monkeypatch, "3")
+    serial = _joint_numbers(monkeypatch, "1")
+    assert threaded[:3] == serial[:3]
+    assert any(threaded[3])   # evaluations that could run in threads did
+
+
+def test_complex_step_sensitivities_never_run_in_threads():
+    """Two parallel (prange) kernels launched at once abort the process under numba's workqueue
+    threading layer: only the serial tangent-linear path may run beside another swing."""
+    lin = get_variant("linear")
+    assert lin.concurrent_sensitivities(26, 600)
+    assert not lin.concurrent_sensitivities(26, 600_000)          # a long record: complex-step blocks
+    assert not get_variant("linear+nonlinear-kinematics").concurrent_sensitivities(26, 600)

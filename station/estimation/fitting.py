@@ -13,6 +13,7 @@ import numpy as np
 
 from ..constants import INERTIA
 from ..model import get_variant
+from ..model.equations import INITIAL_STATE
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
 from ..series import CHANNELS, ImuSeries
@@ -20,7 +21,7 @@ from .identifiability import (YAW_SHARE, DroppedDirection, HeldDirection, Identi
                               linearity_finding, pair_combination, render, yaw_combination)
 from .problem import Problem, check_series
 from .result import FitResult, Iteration, LabelledMatrix
-from .solver import FitOptions, Solution, SwingTerm, solve
+from .solver import FitOptions, Solution, SwingTerm, each_swing, solve
 from .start import start_parameters
 
 
@@ -138,16 +139,23 @@ def fit_joint(swings: Sequence[tuple[ImuSeries, Rig]], model: str = "linear", sh
     shared = tuple(shared)
     items: list[SwingTerm] = []
     gparams: dict[str, Parameter] = {}
-    for k, (series, rig) in enumerate(swings):
+    probs = []
+    for series, rig in swings:
         check_series(series)
-        prob = Problem(mdl, series, rig)
-        local = params[k] if params is not None else start_parameters(mdl, rig, series, prob.grid)
+        probs.append(Problem(mdl, series, rig))
+    if params is None:
+        # the start values' least squares runs the start model's sensitivities of the initial state
+        starter = mdl.start_model()
+        quiet = all(starter.concurrent_sensitivities(len(INITIAL_STATE) + 3, p.t.size) for p in probs)
+        params = each_swing(lambda a: start_parameters(mdl, a[0][1], a[0][0], a[1].grid), zip(swings, probs), quiet)
+    for k, ((series, rig), prob) in enumerate(zip(swings, probs)):
+        local = params[k]
         to_global = {}
         for p in local:
             g = p.name if (len(swings) == 1 or p.name in shared) else f"{p.name}#{k}"
             to_global[p.name] = g
             if g not in gparams:
-                gparams[g] = replace(p, name=g)
+                gparams[g] = p if g == p.name else replace(p, name=g)
         items.append(SwingTerm(prob, local, to_global))
     sol = solve(items, ParameterSet(gparams.values()), opts, progress)
     return [_result(sw, model, sol, y, v, opts) for sw, y, v in zip(items, sol.outputs, sol.residuals)]

@@ -80,7 +80,10 @@ Several swings may be solved together (a joint fit): the likelihood is the sum o
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -134,6 +137,42 @@ class FitOptions:
     hold_fraction: float = 0.5
 
 
+MAX_SWING_THREADS = 4
+"""Most threads a joint fit evaluates its swings on (STATION_SWING_THREADS overrides, 1 for none)."""
+
+_pool: tuple[int, ThreadPoolExecutor] | None = None
+_pool_lock = threading.Lock()
+
+
+def swing_threads() -> int:
+    """Threads for the swings of a joint fit: STATION_SWING_THREADS if set, else the CPUs this
+    process may run on, at most MAX_SWING_THREADS."""
+    try:
+        return max(int(os.environ["STATION_SWING_THREADS"]), 1)
+    except (KeyError, ValueError):
+        pass
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, MAX_SWING_THREADS))
+
+
+def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
+    """[fn(item) for item in items], the items in threads at once where `concurrent` (the work runs
+    no parallel kernel: Variant.concurrent_sensitivities) and more than one thread is allowed. The
+    swings are independent blocks of the likelihood and every sum over them is taken in order
+    afterwards, so the result is the same, number for number, either way. A pool per process (a
+    forked child makes its own)."""
+    global _pool
+    items = list(items)
+    n = swing_threads()
+    if not concurrent or n < 2 or len(items) < 2:
+        return [fn(x) for x in items]
+    with _pool_lock:
+        if _pool is None or _pool[0] != os.getpid():
+            _pool = (os.getpid(), ThreadPoolExecutor(max_workers=n, thread_name_prefix="station-swing"))
+        pool = _pool[1]
+    return list(pool.map(fn, items))
+
+
 @dataclass
 class SwingTerm:
     """One swing in a (possibly joint) solve: its problem, local parameter set and name map.
@@ -180,6 +219,14 @@ class SwingTerm:
         if place is not None and place.ndim == 2:
             return y0, mom.mapped(place)
         return y0, mom.placed(place, len(free))
+
+    def concurrent(self, free: list[str], sens: bool = True) -> bool:
+        """Whether this swing's evaluation may run beside another's (each_swing): its sensitivities
+        run no parallel kernel (outputs alone go through the complex propagation's: never)."""
+        if not sens:
+            return False
+        lfree = [n for n, g in self.to_global.items() if g in free]
+        return self.prob.model.concurrent_sensitivities(len(lfree), self.prob.t.size)
 
     def coloured_middle(self, gvals: dict[str, float], free: list[str], mom: Moments, v: np.ndarray) -> np.ndarray:
         """The coloured-residual middle term (coloured_middle) of this swing in the global free
@@ -419,7 +466,8 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
 
     def evaluate_all(vals, sens=True):
         """Outputs per swing and, with sens, the sensitivities' moments (never S over the record)."""
-        out = [sw.moments(vals, free) if sens else sw.evaluate(vals, free, False) for sw in swings]
+        run = (lambda sw: sw.moments(vals, free)) if sens else (lambda sw: sw.evaluate(vals, free, False))
+        out = each_swing(run, swings, all(sw.concurrent(free, sens) for sw in swings))
         return [o[0] for o in out], [o[1] for o in out]
 
     def residuals(ys):
@@ -559,7 +607,9 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         ys, Ss = evaluate_all(vals)
     Mi, _ = info(Ss, vs)
     cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold), free)
-    mid = sum(sw.coloured_middle(vals, free, mom, v) for sw, mom, v in zip(swings, Ss, vs))
+    mids = each_swing(lambda a: a[0].coloured_middle(vals, free, a[1], a[2]), zip(swings, Ss, vs),
+                      all(mom.S is not None or sw.concurrent(free) for sw, mom in zip(swings, Ss)))
+    mid = sum(mids)
     conditional = None
     if held:
         # the bounds as the data give them (large along the held directions), and, with the held

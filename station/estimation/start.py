@@ -39,11 +39,14 @@ def uniform(t: np.ndarray, y: np.ndarray, dt: float | None = None) -> tuple[np.n
 
 
 def spectral_peaks(t: np.ndarray, y: np.ndarray, n_peaks: int = 2, f_min: float = 0.02,
-                   f_max: float | None = None) -> list[tuple[float, float]]:
-    """The strongest spectral peaks of y(t): [(angular frequency [rad/s], power)], strongest first."""
-    tu, yu = uniform(t, y)
+                   f_max: float | None = None, dt: float | None = None) -> list[tuple[float, float]]:
+    """The strongest spectral peaks of y(t): [(angular frequency [rad/s], power)], strongest first.
+
+    dt : the step [s] to resample to (default: t's median interval; callers with several channels
+    of one t pass it once)"""
+    tu, yu = uniform(t, y, dt)
     yu = yu - np.mean(yu)
-    if np.allclose(yu, 0):
+    if np.all(np.abs(yu) <= 1e-8):   # np.allclose(yu, 0), NaN included, without its overhead
         return []
     dt = tu[1] - tu[0]
     n = yu.size
@@ -56,14 +59,16 @@ def spectral_peaks(t: np.ndarray, y: np.ndarray, n_peaks: int = 2, f_min: float 
     la, lb, lc = (np.log(spec[loc + k] + 1e-300) for k in (-1, 0, 1))
     den = la - 2 * lb + lc
     off = np.where(den != 0, 0.5 * (la - lc) / np.where(den != 0, den, 1.0), 0.0)
-    peaks = list(zip((2 * np.pi * (f[loc] + off * (f[1] - f[0]))).tolist(), spec[loc].tolist()))
-    peaks.sort(key=lambda p: -p[1])
-    # keep peaks separated by more than the Hann window's main-lobe half-width (2 bins of the record)
+    omega = 2 * np.pi * (f[loc] + off * (f[1] - f[0]))
+    power = spec[loc]
+    # keep peaks separated by more than the Hann window's main-lobe half-width (2 bins of the record),
+    # strongest first (a stable order: equal powers by frequency)
     lobe = 2 * np.pi * 2.0 / (n * dt)
     kept: list[tuple[float, float]] = []
-    for w, pw in peaks:
+    for i in np.argsort(-power, kind="stable"):
+        w = float(omega[i])
         if all(abs(w - k[0]) > lobe for k in kept):
-            kept.append((w, pw))
+            kept.append((w, float(power[i])))
         if len(kept) == n_peaks:
             break
     return kept
@@ -77,12 +82,13 @@ def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
     omega_b = y[:, :3] @ c_nom  # C_MB^T omega_M, row-wise
     f_b = y[:, 3:] @ c_nom
     t = series.t
+    dt = float(np.median(np.diff(t)))
     out: dict[str, float] = {}
-    yaw = spectral_peaks(t, omega_b[:, 2], 1)
+    yaw = spectral_peaks(t, omega_b[:, 2], 1, dt=dt)
     w_psi = yaw[0][0] if yaw else np.sqrt(G0 / R_o) * d / R_o * 2
     out["Iz_B"] = m * G0 * d ** 2 / (R_o * w_psi ** 2)
     have_acc = np.isfinite(series.y[:, 3:]).any()
-    lat = spectral_peaks(t, f_b[:, 1], 3) if have_acc else []
+    lat = spectral_peaks(t, f_b[:, 1], 3, dt=dt) if have_acc else []
     # the lateral sway: an Ay_B peak away from the yaw's, for an effective length near the arms'
     lat = [G0 / p[0] ** 2 for p in lat if abs(p[0] - w_psi) > 0.1 * w_psi]
     lat = [R_l for R_l in lat if 0.25 * R_o < R_l < 4 * R_o]
@@ -91,11 +97,11 @@ def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
     # barely moves q_B, is the strongest peak of Ax_B (where it dominates) away from the pitch and yaw
     # peaks, else q_B's next peak. A pair is kept only if it gives a plausible 0 < r < R_o: a short
     # window's spectral leakage can pose as a mode.
-    pitch = spectral_peaks(t, omega_b[:, 1], 3)
+    pitch = spectral_peaks(t, omega_b[:, 1], 3, dt=dt)
     r, k = 0.2 * R_o, None
     if pitch:
         w_pitch = pitch[0][0]
-        cands = [p[0] for p in spectral_peaks(t, f_b[:, 0], 4)] if have_acc else []
+        cands = [p[0] for p in spectral_peaks(t, f_b[:, 0], 4, dt=dt)] if have_acc else []
         cands += [p[0] for p in pitch[1:] if p[1] > 1e-4 * pitch[0][1]]
         for w2 in cands:
             if abs(w2 - w_pitch) < 0.1 * w_pitch or abs(w2 - w_psi) < 0.1 * w_psi:
@@ -212,10 +218,11 @@ def check_swing(rig: Rig, series: ImuSeries) -> None:
         raise DataError(f"no swing found: the rates vary by at most {spread.max():.3g} rad/s, "
                         f"within 50 resolutions ({res.max():.3g} rad/s) of rest; give the aircraft a push")
     # the angle each gyro's swing implies: its amplitude over its dominant frequency
+    whole = float(np.median(np.diff(series.t)))
     for j in np.flatnonzero(ok):
         x = rates[:, j]
         good = np.isfinite(x)
-        peaks = spectral_peaks(series.t[good], x[good], 1)
+        peaks = spectral_peaks(series.t[good], x[good], 1, dt=whole if good.all() else None)
         if not peaks:
             continue
         amp = 0.5 * (np.max(x[good]) - np.min(x[good]))

@@ -119,6 +119,13 @@ class Variant(ABC):
         y = self.outputs(batch(v), t, rig, grid or Grid.for_times(t))
         return np.real(y[0]), np.imag(y[1:]) / h[:, None, None]
 
+    def concurrent_sensitivities(self, n_free: int, n_samples: int) -> bool:
+        """Whether `sensitivity_blocks` for n_free free parameters and n_samples samples runs no
+        parallel (prange) kernel, so that several swings' may run in threads at once: numba's
+        workqueue threading layer, the one every machine has, forbids concurrent parallel launches.
+        Default False (the complex-step batches are parallel kernels)."""
+        return False
+
     def sensitivity_blocks(self, values: Mapping[str, float], free: Sequence[str], t: np.ndarray, rig: Rig,
                            grid: Grid | None = None, block: int | None = None
                            ) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:

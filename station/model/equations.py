@@ -268,7 +268,7 @@ def observe(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
     return y
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_mb, bias, R_o, g,
                     dpos, dR_l, dc_mb, dbias, dest):
     """Eq. (6) at the samples, as `observe`, and its tangent.

@@ -255,6 +255,9 @@ class ExtendedModel(LinearModel):
             del y
         return y0, S
 
+    def concurrent_sensitivities(self, n_free: int, n_samples: int) -> bool:
+        return not self._general and super().concurrent_sensitivities(n_free, n_samples)
+
     def sensitivity_blocks(self, values, free, t, rig, grid=None, block=None):
         """The contract's complex step a block of samples at a time (LinearModel.output_blocks), STEP_BYTES
         of temporaries per block; a variant with status-only extensions as the linear model."""

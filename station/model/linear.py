@@ -236,11 +236,20 @@ class LinearModel(Variant):
         for a, b, y in blocks:
             yield a, b, np.real(y[0]), np.imag(y[1:]) / h[:, None, None]
 
+    def concurrent_sensitivities(self, n_free: int, n_samples: int) -> bool:
+        """True on the tangent-linear path (`sensitivity_blocks`): its kernels are serial and release
+        the GIL."""
+        return self._tangent_path(n_free, n_samples)
+
+    @staticmethod
+    def _tangent_path(n_free: int, n_samples: int) -> bool:
+        return n_free * n_samples * 48 <= WHOLE_BYTES
+
     def sensitivity_blocks(self, values, free, t, rig, grid=None, block=None):
         """The tangent-linear sensitivities while S takes at most WHOLE_BYTES (a 30 s swing's by far),
         a longer record's by complex step a block at a time (no array spans the record)."""
         grid = grid or Grid.for_times(t)
-        if len(free) * t.size * 48 <= WHOLE_BYTES:
+        if self._tangent_path(len(free), t.size):
             yield from super().sensitivity_blocks(values, free, t, rig, grid, block)
             return
         yield from self._complex_step_blocks(values, free, t, rig, grid, block, STEP_BYTES)

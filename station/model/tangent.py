@@ -58,7 +58,7 @@ def _forcing_add(out, dmat, v, row0):
             out[i, c] += acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, dx0,
                       n_steps, xs, ws, dxs, dws):
     """The ETD3 recursion of `propagate._propagate3` in real arithmetic, with its tangent.
