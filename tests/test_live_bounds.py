@@ -146,3 +146,53 @@ def test_list_reads_a_finished_recording_from_its_summary(tmp_path, monkeypatch)
     assert any(l.startswith("b.mcap  load B") and "500 samples" in l and "UNFINISHED" in l for l in lines)
     # only the unfinished file had to be decoded message by message
     assert [str(p) for p in calls] == [str(unfinished)]
+
+
+class _LaterFits(_NoFits):
+    """A fitter whose fits the test finishes itself."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.futures: list[Future] = []
+
+    def submit(self, series, rig, model, diagnose) -> Future:
+        if self.futures:   # only the first fit waits for the test
+            return super().submit(series, rig, model, diagnose)
+        self.sizes.append(len(series))
+        f: Future = Future()
+        self.futures.append(f)
+        return f
+
+
+def test_a_finished_fit_wakes_the_recorders_loop_and_its_line_comes_before_the_fits_file(tmp_path):
+    """The live loop waits up to 50 ms for samples: a fit's end calls Pipeline.wake, so the loop
+    collects it at once; the result line is printed before the fits file is written (its fsync)."""
+    import io
+    from station.live.pipeline import MAX_SWING_S, Pipeline
+    from station.live.status import StatusLine
+    fitter = _LaterFits()
+    out = io.StringIO()
+    fits = tmp_path / "fits.json"
+    viz = open_sink("off", None, fallback_path=tmp_path / "x.rrd")
+    pipe = Pipeline(load_preset("beaver"), None, SwingDetector(), viz, fits, StatusLine(None), out, fitter=fitter)
+    woken = []
+    pipe.wake = lambda: woken.append(len(out.getvalue()))
+    feed(pipe, endless(20.0, int(1.2 * MAX_SWING_S * 20.0)))   # one swing cut at the maximum length
+    assert len(fitter.futures) == 1 and not woken
+    seen = {}
+    import station.live.pipeline as pipeline_module
+    original = pipeline_module.write_fits
+
+    def spy(path, entries):
+        seen["line printed first"] = bool(out.getvalue())
+        return original(path, entries)
+
+    pipeline_module.write_fits = spy
+    try:
+        fitter.futures[0].set_exception(FitError("not fitted in this test"))
+        assert woken == [0]            # called as the fit ended, before anything was printed
+        pipe.tick()
+    finally:
+        pipeline_module.write_fits = original
+    assert "not fitted in this test" in out.getvalue() and seen == {"line printed first": True}
+    pipe.finish()

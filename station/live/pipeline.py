@@ -37,7 +37,7 @@ import threading
 import time
 from array import array
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
@@ -150,6 +150,9 @@ class Pipeline:
         """Per fitted or failed swing, the wall time [s] from its end being detected (the fit
         submitted as the sample that ended it was taken) to its result line."""
         self._submitted: dict[int, float] = {}
+        self.wake: Callable[[], None] | None = None
+        """Called (from another thread) when a fit is done, so that the driver's loop, which may be
+        waiting for samples, collects it at once (`tick`) instead of after its wait."""
         self.samples = 0
         self.rejected = 0
         self.t_first: float | None = None
@@ -275,14 +278,25 @@ class Pipeline:
             return
         self.viz.log_swing_state(swing.t_end, f"fitting swing {k}")
         self._submitted[k] = time.monotonic()
-        self._fits.append((k, swing, n, self.fitter.submit(series, self.rig, self.model, self.diagnose)))
+        future = self.fitter.submit(series, self.rig, self.model, self.diagnose)
+        if self.wake is not None:
+            future.add_done_callback(lambda _f: self.wake())
+        self._fits.append((k, swing, n, future))
 
     def _later(self, swing: Swing) -> str:
         return f"fit it with `station fit {self.source} --from {swing.t_start:.3f} --to {swing.t_end:.3f}`"
 
     def _add_entry(self, entry: dict[str, Any]) -> None:
+        """Print the swing's result line, then write every entry to the fits file (atomically, with
+        an fsync that may take a while: after the line)."""
         self.entries.append(entry)
         self.entries.sort(key=lambda e: e["swing"])
+        if self.results is not None:
+            self.status.clear()
+            self.results.write(result_line(entry) + "\n")
+            self.results.flush()
+        if entry["swing"] in self._submitted:
+            self.result_delays.append(time.monotonic() - self._submitted.pop(entry["swing"]))
         if self.fits_out is not None:
             try:
                 write_fits(self.fits_out, self.entries)
@@ -290,12 +304,6 @@ class Pipeline:
                 if not self._fits_write_failed:
                     self._fits_write_failed = True
                     self.status.message(f"warning: {e}; the results are printed only")
-        if self.results is not None:
-            self.status.clear()
-            self.results.write(result_line(entry) + "\n")
-            self.results.flush()
-        if entry["swing"] in self._submitted:
-            self.result_delays.append(time.monotonic() - self._submitted.pop(entry["swing"]))
 
     # -- housekeeping ----------------------------------------------------------------------------
 

@@ -39,6 +39,7 @@ WALL_GRACE = 5.0       # [s] `seconds` also ends a run this long past it on the 
 SILENCE_TIMEOUT = 5.0  # [s] of wall time without a sample, once samples came: the device stopped sending
 FIRST_TIMEOUT = 10.0   # [s] of wall time without any sample after opening: wrong port, baud or driver
 QUEUE_WAIT = 0.05      # [s] longest the main loop sleeps on an empty queue
+_WAKE = object()       # put on the queue when a fit is done (Pipeline.wake): no samples
 EXIT_DEVICE_GONE = 3   # exit code when the device vanished
 EXIT_STORAGE = StorageError.exit_code   # exit code when the disk filled or the file-size limit was reached
 
@@ -255,6 +256,7 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
                     stop_event=stop_event, source=out_path, coach=_coach(coach), coach_target=target_sigma)
     pipe.fitter.prestart(pipe.rig, pipe.model)
     q: queue.Queue = queue.Queue()
+    pipe.wake = lambda: q.put(_WAKE)   # a finished fit ends the loop's wait: its result line at once
     reader = Reader(port, decoder, on_batch=lambda arrived, samples: q.put((arrived, samples)),
                     send_first=send_first)
     summary = LiveSummary(out_path, None)
@@ -281,7 +283,10 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
             while enter_events is not None and not enter_events.empty():
                 enter_events.get_nowait()
                 pipe.detector.mark_end()
-            for arrived, samples in items:
+            for item in items:
+                if item is _WAKE:
+                    continue
+                arrived, samples = item
                 if not pipe.process(samples, arrived, seconds):
                     reason = STOP_SECONDS
                     break
@@ -306,10 +311,11 @@ def run_live(port_or_url: str, rig: Rig, *, driver: str = "line", baud: int = 11
             # what the reader got before it stopped is part of the recording
             while True:
                 try:
-                    arrived, samples = q.get_nowait()
+                    item = q.get_nowait()
                 except queue.Empty:
                     break
-                pipe.process(samples, arrived)
+                if item is not _WAKE:
+                    pipe.process(item[1], item[0])
         summary.stop_reason = reason
         if reason == STOP_SILENT:
             summary.error = (f"no data from {port_or_url} for {now - last_data:.0f} s: the device stopped sending"
