@@ -87,7 +87,7 @@ def main() -> None:
               f"{summary.stop_reason}; load average {os.getloadavg()[0]:.2f}")
         print(f"  latency while fitting: {_ms(summary.latency_fitting)}  (goal p99 < 20 ms)")
         print(f"  latency overall:       {_ms(latency)}")
-        delays = ", ".join(f"{x:.2f} s" for x in summary.result_delays) or "none"
+        delays = ", ".join(f"{x:.3f} s" for x in summary.result_delays) or "none"
         print(f"  result delay per swing (end detected -> result line): {delays}  (goal <= 0.3 s)")
         if again:
             print("  the same fits again in this process, warm, nothing else running: "

@@ -144,10 +144,16 @@ def fit_joint(swings: Sequence[tuple[ImuSeries, Rig]], model: str = "linear", sh
         check_series(series)
         probs.append(Problem(mdl, series, rig))
     if params is None:
-        # the start values' least squares runs the start model's sensitivities of the initial state
+        # each swing's start values; their least squares runs the start model's sensitivities to the
+        # initial state and up to three rate biases, in threads where those run no parallel kernel
         starter = mdl.start_model()
-        quiet = all(starter.concurrent_sensitivities(len(INITIAL_STATE) + 3, p.t.size) for p in probs)
-        params = each_swing(lambda a: start_parameters(mdl, a[0][1], a[0][0], a[1].grid), zip(swings, probs), quiet)
+        serial_only = not all(starter.concurrent_sensitivities(len(INITIAL_STATE) + 3, p.t.size) for p in probs)
+
+        def start(k: int) -> ParameterSet:
+            series, rig = swings[k]
+            return start_parameters(mdl, rig, series, probs[k].grid)
+
+        params = each_swing(start, range(len(probs)), not serial_only)
     for k, ((series, rig), prob) in enumerate(zip(swings, probs)):
         local = params[k]
         to_global = {}

@@ -9,10 +9,9 @@ the tangent-linear model of the discrete recursion (station.model.tangent).
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-
-import functools
 
 import numpy as np
 
