@@ -161,3 +161,33 @@ def test_instrument_effects_change_what_they_name():
     assert np.allclose(np.diff(clock.t_acq), 1.02 / 20.0) and np.array_equal(clock.y, base.y)
     bias = simulate_exact(rig, truth, {"accel-bias": {"ay": 0.01}}, seed=0)
     assert abs(np.mean(bias.y[:, 4] - base.y[:, 4]) - 0.01) < 1e-3
+
+
+@pytest.mark.parametrize("im", [0.0, 1e-30, 1e-12, 1e-6, 0.3])
+def test_complex_step_functions_are_numbas_complex_functions(im):
+    """station.model.complexstep's sin, cos and sqrt (what the generated exact kinematics call):
+    for a complex step's tiny imaginary part the first-order form is numba's complex function bit for
+    bit; for a larger one, and a square root off the positive real axis, they are numba's own to
+    rounding; real arguments stay real."""
+    import numba
+    from station.model.complexstep import ccos, csin, csqrt
+
+    @numba.njit
+    def ours(z):
+        return csin(z), ccos(z), csqrt(z)
+
+    @numba.njit
+    def numbas(z):
+        return np.sin(z), np.cos(z), np.sqrt(z)
+
+    for re in (-2.5, -0.3, 1e-9, 0.7, 3.0):
+        z = complex(re, im * max(1.0, abs(re)))
+        got, ref = ours(z), numbas(z)
+        for name, g, r in zip(("sin", "cos", "sqrt"), got, ref):
+            first_order = abs(z.imag) < 1e-8 and (name != "sqrt" or re > 0)
+            if first_order:
+                assert g == r, (name, z, g, r)
+            else:
+                assert abs(g - r) <= 1e-15 * abs(r) + 1e-300, (name, z, g, r)
+    real = ours(0.7)
+    assert all(isinstance(x, float) for x in real) and real == (np.sin(0.7), np.cos(0.7), np.sqrt(0.7))

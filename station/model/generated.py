@@ -12,7 +12,7 @@ import numpy as np
 Scalar = float | complex
 """Arguments may be complex: the estimator takes complex-step derivatives through these."""
 
-SOURCE_HASH = "2913724b35e5519e34512bdf0c48d899116fefa88af0b6601e9bca7e7339f46d"
+SOURCE_HASH = "901703963634e1b9abf1b8ad412c97b2769bbc862ba35cb5dfdb24f34e21bfe6"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'

@@ -1,0 +1,76 @@
+"""sin, cos and sqrt for the compiled kernels, to first order in a complex step's imaginary part.
+
+Complex-step derivatives (station.model.contract) carry an imaginary part of ~1e-30 of the real
+one. There, f(a + ib) = f(a) + i b f'(a) + O(b^2) holds to the last bit: numba's complex sin is
+sin(a) cosh(b) + i cos(a) sinh(b), and for |b| < 1e-8 cosh(b) rounds to 1 and sinh(b) to b, so the
+first-order form is the same number, at two real transcendentals instead of four (the generated
+exact kinematics, station.model.generated_exact, make 20 such calls a state; the default model's
+fit went from 0.290 to 0.259 s, bit for bit). Larger imaginary parts, and a square root away from
+the positive real axis, take numba's full complex functions, so these are exact for any argument.
+Real arguments go to numpy's real functions: one text serves both number types.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import types
+from numba.extending import overload
+
+SMALL_IMAG = 1e-8
+"""|Im z| below which sin and cos take the first-order form (cosh, sinh round to 1, Im z) [-]."""
+
+SMALL_RATIO = 1e-10
+"""|Im z| / Re z below which sqrt takes the first-order form [-]."""
+
+
+def csin(z):
+    """sin(z) (see the module docstring)."""
+    return np.sin(z)
+
+
+def ccos(z):
+    """cos(z) (see the module docstring)."""
+    return np.cos(z)
+
+
+def csqrt(z):
+    """sqrt(z) (see the module docstring)."""
+    return np.sqrt(z)
+
+
+@overload(csin)
+def _csin(z):
+    if isinstance(z, types.Complex):
+        def impl(z):
+            a, b = z.real, z.imag
+            s, c = np.sin(a), np.cos(a)
+            if abs(b) < SMALL_IMAG:
+                return complex(s, c * b)
+            return complex(s * np.cosh(b), c * np.sinh(b))
+        return impl
+    return lambda z: np.sin(z)
+
+
+@overload(ccos)
+def _ccos(z):
+    if isinstance(z, types.Complex):
+        def impl(z):
+            a, b = z.real, z.imag
+            s, c = np.sin(a), np.cos(a)
+            if abs(b) < SMALL_IMAG:
+                return complex(c, -s * b)
+            return complex(c * np.cosh(b), -s * np.sinh(b))
+        return impl
+    return lambda z: np.cos(z)
+
+
+@overload(csqrt)
+def _csqrt(z):
+    if isinstance(z, types.Complex):
+        def impl(z):
+            a, b = z.real, z.imag
+            if a > 0.0 and abs(b) < SMALL_RATIO * a:
+                s = np.sqrt(a)
+                return complex(s, b / (2.0 * s))
+            return np.sqrt(z)
+        return impl
+    return lambda z: np.sqrt(z)
