@@ -11,6 +11,7 @@ Real arguments go to numpy's real functions: one text serves both number types.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import types
 from numba.extending import overload
@@ -37,15 +38,23 @@ def csqrt(z):
     return np.sqrt(z)
 
 
+@numba.njit(cache=True)
+def _sin_cos_cosh_sinh(z):
+    """sin, cos of Re z and cosh, sinh of Im z, the latter as double rounds them for |Im z| <
+    SMALL_IMAG (1 and Im z): numba's sin(z) = sin(a) cosh(b) + i cos(a) sinh(b), cos(z) = cos(a)
+    cosh(b) - i sin(a) sinh(b) from these, at two transcendentals for a complex step."""
+    a, b = z.real, z.imag
+    if abs(b) < SMALL_IMAG:
+        return np.sin(a), np.cos(a), 1.0, b
+    return np.sin(a), np.cos(a), np.cosh(b), np.sinh(b)
+
+
 @overload(csin)
 def _csin(z):
     if isinstance(z, types.Complex):
         def impl(z):
-            a, b = z.real, z.imag
-            s, c = np.sin(a), np.cos(a)
-            if abs(b) < SMALL_IMAG:
-                return complex(s, c * b)
-            return complex(s * np.cosh(b), c * np.sinh(b))
+            s, c, ch, sh = _sin_cos_cosh_sinh(z)
+            return complex(s * ch, c * sh)
         return impl
     return lambda z: np.sin(z)
 
@@ -54,11 +63,8 @@ def _csin(z):
 def _ccos(z):
     if isinstance(z, types.Complex):
         def impl(z):
-            a, b = z.real, z.imag
-            s, c = np.sin(a), np.cos(a)
-            if abs(b) < SMALL_IMAG:
-                return complex(c, -s * b)
-            return complex(c * np.cosh(b), -s * np.sinh(b))
+            s, c, ch, sh = _sin_cos_cosh_sinh(z)
+            return complex(c * ch, -s * sh)
         return impl
     return lambda z: np.cos(z)
 
