@@ -197,7 +197,7 @@ class Moments:
         return self.place is None and self.size == self.M.shape[1]
 
     def _matrix(self, local: np.ndarray) -> np.ndarray:
-        return local if self._identity() else place_matrix(local, self._placed(), self.size)
+        return place_matrix(local, self.place, self.size)
 
     def _vector(self, local: np.ndarray) -> np.ndarray:
         if self._identity():

@@ -3,11 +3,12 @@
 Complex-step derivatives (station.model.contract) carry an imaginary part of ~1e-30 of the real
 one. There, f(a + ib) = f(a) + i b f'(a) + O(b^2) holds to the last bit: numba's complex sin is
 sin(a) cosh(b) + i cos(a) sinh(b), and for |b| < 1e-8 cosh(b) rounds to 1 and sinh(b) to b, so the
-first-order form is the same number, at two real transcendentals instead of four (the generated
-exact kinematics, station.model.generated_exact, make 20 such calls a state; the default model's
-fit went from 0.290 to 0.259 s, bit for bit). Larger imaginary parts, and a square root away from
-the positive real axis, take numba's full complex functions, so these are exact for any argument.
-Real arguments go to numpy's real functions: one text serves both number types.
+first-order form is the same number, at two real transcendentals instead of four. The generated
+exact kinematics (station.model.generated_exact) make 32 such calls a state: two kinematics passes
+of 10 and the dependent coordinates' 12; the default model's 30 s fit went from 287 to 266 ms in
+bench/fit_speed.py, bit for bit. Larger imaginary parts take that formula in full (sin, cos) or
+numba's complex function (sqrt, also off the positive real axis), so these are right for any
+argument. Real arguments go to numpy's real functions: one text serves both number types.
 """
 from __future__ import annotations
 

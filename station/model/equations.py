@@ -178,7 +178,9 @@ def imu_dcm(rho, nominal):
     """C_MB = exp(-[rho x]) C_MB(nominal) (B, 3, 3) for rotation vectors rho (B, 3) [rad], complex
     (complex-step members) or real: station.frames.small_rotation's Taylor series, summed member by
     member to the same precision, compiled (the estimator evaluates it once per pass, its numpy form
-    took 0.4 ms of a 3.4 ms sensitivity pass). nominal (3, 3): the rig file's orientation."""
+    took 0.4 ms of a 3.4 ms sensitivity pass). nominal (3, 3): the rig file's orientation. The numpy
+    form stays the reference for the recorder, the viewer and the reports, which load no numba;
+    tests/test_equations.py holds the two to rounding, complex steps included."""
     nb = rho.shape[0]
     out = np.empty((nb, 3, 3), dtype=rho.dtype)
     k = np.empty((3, 3), dtype=rho.dtype)
