@@ -14,6 +14,7 @@ from station.model import generated
 from station.constants import G0
 from station.model.contract import batch
 from station.model.linear import LinearModel
+from station.model import propagate
 from station.model.propagate import Grid
 from station.io.presets import load_preset
 from station.io.presets import preset_truth
@@ -91,6 +92,41 @@ def test_discretisation_matches_the_independent_integrator():
     y = np.real(m.outputs(batch(truth_parameters(rig, truth).values()), s.t, rig)[0])
     res = np.array(load_preset("beaver").resolution)
     assert np.all(np.abs(y - s.y).max(axis=0) < 0.01 * res)
+
+
+@pytest.mark.parametrize("h", [1e-3, 0.05, 0.2, 0.6])
+def test_second_order_series_is_the_block_exponential(h):
+    """discretise3's series in h^2 A (eq. (5)'s second-order form) against scipy's expm of the block
+    matrix, on complex-step members of a random stiff-and-damped system: a few units in the last place."""
+    rng = np.random.default_rng(7)
+    nb = 5
+    L = rng.normal(size=(nb, 4, 4))
+    M = L @ np.swapaxes(L, 1, 2) + 4 * np.eye(4)
+    K = rng.normal(size=(nb, 4, 4))
+    Minv = np.linalg.inv(M).astype(complex) + 1e-30j * rng.normal(size=(nb, 4, 4))
+    A = -(np.linalg.inv(M) @ (K @ np.swapaxes(K, 1, 2) + np.eye(4))) + 1e-30j * rng.normal(size=(nb, 4, 4))
+    F = np.zeros((nb, 8, 8), complex)
+    F[:, :4, 4:] = np.eye(4)
+    F[:, 4:, :4] = A
+    G = np.zeros((nb, 8, 4), complex)
+    G[:, 4:] = Minv
+    assert float(np.abs(A).sum(axis=1).max()) * h * h <= propagate.SERIES_NORM
+    for got, ref in zip(propagate.discretise3(F, G, h), propagate.block_exponential(F, G, h)):
+        for part in (np.real, np.imag):
+            scale = np.abs(part(ref)).max()
+            assert np.abs(part(got) - part(ref)).max() <= 1e-14 * scale
+
+
+def test_discretisation_falls_back_to_the_block_exponential():
+    """A step too long for the series, or a system not of eq. (5)'s form: the block exponential itself."""
+    rig = load_preset("beaver")
+    sy = LinearModel().system(batch(LinearModel().default_parameters(rig).values()), rig)
+    long_step = 4.0 * np.sqrt(propagate.SERIES_NORM / np.abs(sy.A).sum(axis=1).max())
+    other = sy.F.copy()
+    other[:, 0, 0] = -0.1   # a term eq. (5) does not have
+    for F, h in ((sy.F, long_step), (other, 0.05)):
+        for got, ref in zip(propagate.discretise3(F, sy.Gm, h), propagate.block_exponential(F, sy.Gm, h)):
+            np.testing.assert_array_equal(got, ref)
 
 
 def test_sensitivities_agree_with_finite_differences(beaver):

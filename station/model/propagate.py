@@ -185,8 +185,130 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_no
     return xs, ws
 
 
+SERIES_NORM = 4.0
+"""Largest ||h^2 A||_1 that `discretise3` takes by the second-order series (|omega h| <= 2 for a
+mode of frequency omega: the alternating series then loses at most a few units in the last place);
+a larger one goes to the block exponential."""
+
+SERIES_TAIL = 2.0 ** -64
+"""The series stops at the first term m whose bound ||X||_1^m / (2m)! is below this (5.4e-20,
+relative to the leading identity): 7 terms at a 0.05 s step, 16 at SERIES_NORM."""
+
+
+def _series_terms(norm: float) -> int:
+    """The number of terms m = 0..M-1 of `_second_order_phi` for ||h^2 A||_1 = norm."""
+    m, bound = 1, norm / 2.0
+    while bound >= SERIES_TAIL:
+        m += 1
+        bound *= norm / ((2 * m - 1) * (2 * m))
+    return m
+
+
+@numba.njit(cache=True, nogil=True)
+def _second_order_phi(A, Minv, h, nterms, phi, gam1, gam2, gam3):
+    """Phi = e^{Fh} and Gam_k = h phi_k(Fh) G (k = 1..3) of the second-order system
+    F = [[0, I], [A, 0]], G = [[0], M^-1] (every block 4 x 4), per batch member, from
+
+        (Fh)^(2m) = diag(X^m, X^m),   (Fh)^(2m+1) = [[0, h X^m], [h A X^m, 0]],   X = h^2 A,
+
+    so that with S_q = sum_m X^m / (2m + q)!  (q = 0..4, nterms terms m)
+
+        Phi = [[S_0, h S_1], [h A S_1, S_0]],   Gam_k = [[h^2 S_(k+1) M^-1], [h S_k M^-1]].
+
+    A, Minv (B, 4, 4); fills phi (B, 8, 8), gam1..3 (B, 8, 4), of A's number type."""
+    nb = A.shape[0]
+    dt = A.dtype
+    X = np.empty((4, 4), dtype=dt)
+    P = np.empty((4, 4), dtype=dt)
+    Pn = np.empty((4, 4), dtype=dt)
+    S = np.empty((5, 4, 4), dtype=dt)
+    SM = np.empty((4, 4), dtype=dt)
+    AS = np.empty((4, 4), dtype=dt)
+    h2 = h * h
+    for b in range(nb):
+        for i in range(4):
+            for j in range(4):
+                X[i, j] = h2 * A[b, i, j]
+                P[i, j] = 1.0 if i == j else 0.0
+                for q in range(5):
+                    S[q, i, j] = 0.0
+        # 1 / (2m + q)! for q = 0..4, updated as m grows
+        for m in range(nterms):
+            f = 1.0
+            for k in range(2, 2 * m + 1):
+                f *= k
+            for q in range(5):
+                c = 1.0 / f
+                for i in range(4):
+                    for j in range(4):
+                        S[q, i, j] += c * P[i, j]
+                f *= 2 * m + q + 1
+            if m + 1 < nterms:
+                for i in range(4):
+                    for j in range(4):
+                        acc = 0.0 * X[0, 0]
+                        for k in range(4):
+                            acc += P[i, k] * X[k, j]
+                        Pn[i, j] = acc
+                for i in range(4):
+                    for j in range(4):
+                        P[i, j] = Pn[i, j]
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0 * X[0, 0]
+                for k in range(4):
+                    acc += A[b, i, k] * S[1, k, j]
+                AS[i, j] = acc
+                phi[b, i, j] = S[0, i, j]
+                phi[b, i, 4 + j] = h * S[1, i, j]
+                phi[b, 4 + i, j] = h * AS[i, j]
+                phi[b, 4 + i, 4 + j] = S[0, i, j]
+        for kk in range(1, 4):
+            g = gam1 if kk == 1 else (gam2 if kk == 2 else gam3)
+            for half in range(2):
+                q = kk + 1 if half == 0 else kk
+                scale = h2 if half == 0 else h
+                for i in range(4):
+                    for j in range(4):
+                        acc = 0.0 * X[0, 0]
+                        for k in range(4):
+                            acc += S[q, i, k] * Minv[b, k, j]
+                        SM[i, j] = acc
+                for i in range(4):
+                    for j in range(4):
+                        g[b, 4 * half + i, j] = scale * SM[i, j]
+
+
+def _second_order(F: np.ndarray, G: np.ndarray) -> bool:
+    """Whether every member has eq. (5)'s form F = [[0, I], [A, 0]], G = [[0], [M^-1]] (4 + 4 states)."""
+    return (F.shape[1:] == (8, 8) and G.shape[1:] == (8, 4) and not F[:, :4, :4].any()
+            and not F[:, 4:, 4:].any() and not G[:, :4].any()
+            and bool(np.all(F[:, :4, 4:] == np.eye(4))))
+
+
 def discretise3(F: np.ndarray, G: np.ndarray, h: float):
-    """Phi = e^{Fh} and Gam_k = h phi_k(Fh) G, k = 1..3, from one block exponential (20 x 20)."""
+    """Phi = e^{Fh} and Gam_k = h phi_k(Fh) G, k = 1..3 (each (B, 8, 8) or (B, 8, 4), complex).
+
+    Eq. (5)'s second-order form (`_second_order`) by the series of `_second_order_phi` in the
+    4 x 4 matrix h^2 A wherever ||h^2 A||_1 <= SERIES_NORM (a 0.05 s step's is ~0.03); any other
+    member by one block exponential (20 x 20) through scipy.linalg.expm. The two agree to a few
+    units in the last place (tests/test_propagate.py)."""
+    nb, n, m = G.shape
+    if _second_order(F, G):
+        A = np.ascontiguousarray(F[:, 4:, :4], dtype=np.complex128)
+        Minv = np.ascontiguousarray(G[:, 4:, :], dtype=np.complex128)
+        norm = float(np.abs(A).sum(axis=1).max(initial=0.0)) * h * h
+        if norm <= SERIES_NORM:
+            out = (np.empty((nb, 8, 8), np.complex128), np.empty((nb, 8, 4), np.complex128),
+                   np.empty((nb, 8, 4), np.complex128), np.empty((nb, 8, 4), np.complex128))
+            _second_order_phi(A, Minv, float(h), _series_terms(norm), *out)
+            return out
+    return block_exponential(F, G, h)
+
+
+def block_exponential(F: np.ndarray, G: np.ndarray, h: float):
+    """`discretise3` by one block exponential (20 x 20) per member: the top block row of
+    expm([[Fh, Gh, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]]) is [Phi, Gam1, Gam2, Gam3]."""
     nb, n, m = G.shape
     Z = np.zeros((nb, n + 3 * m, n + 3 * m), dtype=np.complex128)
     Z[:, :n, :n] = F * h
