@@ -8,7 +8,7 @@ import pytest
 
 from conftest import beaver_swing
 from station.estimation import Problem
-from station.model.contract import Variant
+from station.model.contract import Variant, batch
 from station.model.linear import LinearModel
 from station.params import FREE
 from station.io.presets import load_preset
@@ -49,6 +49,11 @@ def test_beaver_swing_every_parameter():
     # off the truth, so that no term vanishes by symmetry
     ps = ps.with_values({"e": 0.03, "Iyz_B": 40.0, "rho_x_M": 0.01, "R_l": 2.38})
     assert_same_sensitivities(prob, ps, ps.free_names())
+    # samples on the grid: the nominal outputs are the complex-step path's bit for bit (the
+    # fast-math flags of tangent.TANGENT_MATH reach the tangent columns only)
+    y_t, _ = prob.evaluate(ps, ps.free_names())
+    y_c = prob.model.outputs(batch(ps.values()), prob.t, prob.rig, prob.grid)
+    np.testing.assert_array_equal(y_t, np.real(y_c[0]))
 
 
 def test_irregular_sample_times_with_gaps():

@@ -113,9 +113,10 @@ class Problem:
             y[a:b] = y0
             m = self.mask[a:b]
             v = np.where(m, self.ym[a:b] - y0, 0.0)
-            St = np.ascontiguousarray(np.moveaxis(S, 2, 0))   # (6, n, b - a): each channel's S_j at once
+            # (6, n, b - a): each channel's S_j at once (a view where the variant gives S channel-first)
+            St = np.ascontiguousarray(np.moveaxis(S, 2, 0))
             if not m.all():
-                St *= m.T[:, None, :]
+                St = St * m.T[:, None, :]   # a copy: St may be S itself
             for j in range(6):
                 Sj = St[j]
                 M[j] += Sj @ Sj.T

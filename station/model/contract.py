@@ -60,7 +60,11 @@ def complex_step_batch(values: Mapping[str, float], free: Sequence[str]) -> tupl
     """A batch of 1 + len(free) complex parameter vectors, member k + 1 stepped by i h_k along free[k],
     and the steps h (len(free),)."""
     h = np.array([CS_STEP * max(1.0, abs(values[n])) for n in free])
-    v = {k: np.full(1 + len(free), x, dtype=np.complex128) for k, x in values.items()}
+    names = list(values)
+    # one (P, B) block, a row per parameter (one allocation; each row a contiguous view)
+    block = np.empty((len(names), 1 + len(free)), dtype=np.complex128)
+    block[:] = np.array([values[n] for n in names], dtype=np.complex128)[:, None]
+    v = dict(zip(names, block))
     for k, name in enumerate(free):
         v[name][k + 1] += 1j * h[k]
     return v, h

@@ -278,15 +278,16 @@ def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_m
     x (N,8) and dx (N,8,P): states and their tangents along the P propagated columns (structure
     columns first, S = dA.shape[0] of them, with dA, dMinv, djac (S,...)); ddc (8,P).
     The T >= P output columns carry dpos (3,T), dR_l (T,), dc_mb (T,3,3), dbias (6,T) (the
-    columns c >= P have dx = 0). Returns y (N,6) and dy (T,N,6) in F_M [rad/s, m/s^2], column c's
-    derivative in dy[dest[c]] (dest (T,): the caller's order of the parameters).
+    columns c >= P have dx = 0). Returns y (N,6) and dy (6,T,N) in F_M [rad/s, m/s^2], channel
+    first (each channel's sensitivities contiguous, as the moments and the coloured term take
+    them), column c's derivative in dy[:, dest[c]] (dest (T,): the caller's order of the parameters).
     """
     n_s = x.shape[0]
     npc = dx.shape[2]
     ns = dA.shape[0]
     nt = dR_l.shape[0]
     y = np.empty((n_s, 6))
-    dy = np.empty((nt, n_s, 6))
+    dy = np.empty((6, nt, n_s))
     w = np.empty(4)
     dw = np.empty((4, npc))
     dvx = np.empty(npc)
@@ -333,6 +334,6 @@ def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_m
                 for j in range(3):
                     dw_ += c_mb[i, j] * dob[j, c] + dc_mb[c, i, j] * ob[j]
                     df_ += c_mb[i, j] * dfb[j, c] + dc_mb[c, i, j] * fb[j]
-                dy[dest[c], n, i] = dw_
-                dy[dest[c], n, 3 + i] = df_
+                dy[i, dest[c], n] = dw_
+                dy[3 + i, dest[c], n] = df_
     return y, dy

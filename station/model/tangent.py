@@ -36,7 +36,31 @@ from .equations import (DAMPING, INITIAL_STATE, OUTPUT_BIAS, OUTPUT_POSITION, OU
 from .contract import batch, complex_step_batch
 from .propagate import _etd3_close, discretise3
 
+TANGENT_MATH = {"contract", "reassoc", "nsz", "arcp"}
+"""LLVM fast-math flags of the tangent columns' products (`_matmul_add`, `_forcing_add`: fused
+multiply-adds, reassociated and vectorised sums; never 'nnan'/'ninf', so a diverging fit still sees
+its NaN and inf). Only these helpers carry them: `propagate_tangent` and `observe_tangent`, which
+also compute the nominal trajectory and outputs, are strict, so y0 is the complex-step path's bit
+for bit (tests/test_tangent.py) and S differs from strict arithmetic's by rounding. 20 % off the
+tangent kernel (bench/fit_speed.py); the whole kernel under them gained no more and moved y0."""
+
+
 @numba.njit(cache=True)
+def _nominal_step(phi, gam1, x, w, wm, base, wp):
+    """base = Phi x_n + Gam1 w_n and the predictor's w_{n+1} ~ 2 w_n - w_{n-1}, in
+    propagate._propagate3's order and strict arithmetic."""
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc += phi[i, j] * x[j]
+        for k in range(4):
+            acc += gam1[i, k] * w[k]
+        base[i] = acc
+    for k in range(4):
+        wp[k] = 2.0 * w[k] - wm[k]
+
+
+@numba.njit(cache=True, fastmath=TANGENT_MATH)
 def _matmul_add(out, a, b, row0):
     """out (n, C) += a[row0:row0 + n] @ b (m, C); the inner loop runs along the columns."""
     for i in range(out.shape[0]):
@@ -47,7 +71,7 @@ def _matmul_add(out, a, b, row0):
                     out[i, c] += aij * b[j, c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=TANGENT_MATH)
 def _forcing_add(out, dmat, v, row0):
     """out[:, c] += dmat[c, row0:row0 + n] @ v for the structure columns c < dmat.shape[0]."""
     for c in range(dmat.shape[0]):
@@ -128,14 +152,7 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
             for k in range(4):
                 wm[k] = w[k]  # ETD2 start
         dwm = dws[n - 1] if n > 0 else dw
-        # nominal, in propagate._propagate3's order
-        for i in range(8):
-            acc = 0.0
-            for j in range(8):
-                acc += phi[i, j] * x[j]
-            for k in range(4):
-                acc += gam1[i, k] * w[k]
-            base[i] = acc
+        _nominal_step(phi, gam1, x, w, wm, base, wp)   # strict arithmetic: y0 as the complex-step path's
         # tangent: everything but the w_{n+1} term
         dbase[:, :] = 0.0
         _matmul_add(dbase, phi, dx, 0)
@@ -145,9 +162,8 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
         _forcing_add(dbase, dphi, x, 0)
         _forcing_add(dbase, db0[s], w, 0)
         _forcing_add(dbase, dbm[s], wm, 0)
-        # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
+        # predictor: w_{n+1} ~ 2 w_n - w_{n-1} (wp from _nominal_step)
         for k in range(4):
-            wp[k] = 2.0 * w[k] - wm[k]
             for c in range(nc):
                 dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
         _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
@@ -255,4 +271,6 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
                             dA, dMinv, djac, ddc, pos, float(values["R_l"]), nominal(cmb), bias,
                             float(rig.pendulum_length), G0, dpos, dR_l, dc_mb, dbias,
                             np.array([free.index(n) for n in cols], dtype=np.intp))
-    return y, dy
+    # S (len(free), N, 6) as a view of the channel-first array: Problem.moments' per-channel
+    # S_j (n, N) are then contiguous without a copy
+    return y, np.moveaxis(dy, 0, 2)
