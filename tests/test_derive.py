@@ -105,6 +105,28 @@ def test_generated_functions_take_complex_steps():
     assert generated.cg_velocity_jacobian(2.0 + 1j * h, 0.5, 0.1).imag[0, 0] == h
 
 
+def test_generated_functions_take_a_batch():
+    """(B,) arrays of parameters give (B, rows, cols), each member what its own scalars give (bit for
+    bit, complex steps included): the estimator builds a batch's matrices in one call."""
+    rng = np.random.default_rng(5)
+    members = [random_geometry(rng) for _ in range(4)]
+    members[2]["e"] += 1j * 1e-30
+    members[3]["R_o"] += 1j * 1e-30
+    stacked = {n: np.array([m[n] for m in members], dtype=complex) for n in members[0]}
+    for fn, extra in ((generated.linear_mass_stiffness, {}),
+                      (generated.arms_mass_stiffness, {"mk": np.full(4, 0.01 + 0j), "mg": np.full(4, 0.005 + 0j)})):
+        got = fn(**stacked, **extra)
+        for b, m in enumerate(members):
+            ref = fn(**{n: complex(v) for n, v in m.items()}, **{k: complex(v[b]) for k, v in extra.items()})
+            for a, r in zip(got, ref):
+                assert a.shape == (4, 4, 4)
+                np.testing.assert_array_equal(a[b], r)
+    J = generated.cg_velocity_jacobian(stacked["R_o"], stacked["r"], 0.1)   # arrays and a scalar
+    assert J.shape == (4, 3, 4)
+    for b, m in enumerate(members):
+        np.testing.assert_array_equal(J[b], generated.cg_velocity_jacobian(complex(m["R_o"]), complex(m["r"]), 0.1))
+
+
 def test_generated_files_are_up_to_date_with_derive_py():
     from station.model import generated_exact
     derive_py = Path(generated.__file__).with_name("derive.py")

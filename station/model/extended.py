@@ -124,9 +124,9 @@ class ExtendedModel(LinearModel):
         return DYNAMICS + tuple(n for n in extra if n in v)
 
     # -- eq. (3) with the structure extensions ---------------------------------------------------
-    def arm_geometry(self, v, b: int, rig: Rig):
+    def arm_geometry(self, v, b, rig: Rig):
         """R_o from the parameter R_o (pendulum-length) if present; the arms' dynamics from arm_mass
-        (arm-dynamics) with the rig file's arm c.g. and inertia."""
+        (arm-dynamics) with the rig file's arm c.g. and inertia; for batch members b (an index array)."""
         if not ({"R_o", "arm_mass"} & set(v)):
             return super().arm_geometry(v, b, rig)
         R_o = v["R_o"][b] if "R_o" in v else rig.pendulum_length

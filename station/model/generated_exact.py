@@ -13,7 +13,7 @@ import numpy as np
 
 from .complexstep import ccos, csin, csqrt
 
-SOURCE_HASH = "901703963634e1b9abf1b8ad412c97b2769bbc862ba35cb5dfdb24f34e21bfe6"
+SOURCE_HASH = "57264ebdbeffbe51d57246b0abd2cfd9a4332df23982e4c0279132d7129a53fc"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 

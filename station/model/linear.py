@@ -100,35 +100,32 @@ class LinearModel(Variant):
         d, m = rig.half_separation, rig.mass
         struct = np.stack([v[n] for n in self.structure_names(v)], -1)
         first, inverse = unique_rows(struct)
-        k = first.size
-        M = np.empty((k, 4, 4), dtype=np.complex128)
-        K = np.empty((k, 4, 4), dtype=np.complex128)
-        jac = np.empty((k, 2, 4), dtype=np.complex128)
-        for i, b in enumerate(first):
-            r, e, R_l = v["r"][b], v["e"][b], v["R_l"][b]
-            R_o, arms = self.arm_geometry(v, b, rig)
-            per_unit = (R_o, d, r, e, v["Iy_B"][b] / m, v["Iz_B"][b] / m, v["Iyz_B"][b] / m, G0)
-            J = generated.cg_velocity_jacobian(R_o, r, e)
-            jac[i] = J[:2]
-            jac[i, 1, 1] = J[1, 1] * R_l / R_o
-            if arms is None:
-                M[i], K[i] = generated.linear_mass_stiffness(*per_unit)
-                M[i, 1, 1] = R_l ** 2
-                K[i, 1, 1] = G0 * R_l
-            else:
-                M[i], K[i] = generated.arms_mass_stiffness(*per_unit, *arms)
-                # the lateral sway's effective length: R_l in place of R_o (the arms' share scales alike)
-                M[i, 1, 1] *= (R_l / R_o) ** 2
-                K[i, 1, 1] *= R_l / R_o
+        # the distinct members at once: the generated functions take (k,) arrays
+        r, e, R_l = v["r"][first], v["e"][first], v["R_l"][first]
+        R_o, arms = self.arm_geometry(v, first, rig)
+        per_unit = (R_o, d, r, e, v["Iy_B"][first] / m, v["Iz_B"][first] / m, v["Iyz_B"][first] / m, G0)
+        J = generated.cg_velocity_jacobian(R_o, r, e)
+        jac = np.array(J[:, :2], dtype=np.complex128)   # a copy
+        jac[:, 1, 1] = J[:, 1, 1] * R_l / R_o
+        c = np.complex128
+        if arms is None:
+            M, K = (a.astype(c, copy=False) for a in generated.linear_mass_stiffness(*per_unit))
+            M[:, 1, 1] = R_l ** 2
+            K[:, 1, 1] = G0 * R_l
+        else:
+            M, K = (a.astype(c, copy=False) for a in generated.arms_mass_stiffness(*per_unit, *arms))
+            # the lateral sway's effective length: R_l in place of R_o (the arms' share scales alike)
+            M[:, 1, 1] *= (R_l / R_o) ** 2
+            K[:, 1, 1] *= R_l / R_o
         return M[inverse], K[inverse], jac[inverse]
 
     def structure_names(self, v) -> tuple[str, ...]:
         """The parameters that shape M, K and jac (eq. (3) and (4))."""
         return STRUCTURE
 
-    def arm_geometry(self, v, b: int, rig: Rig):
-        """(R_o [m], arms) of batch member b: the rig file's arm length, and the arms' (mk, mg) or None
-        for massless arms (the paper's model; station.model.extended overrides it)."""
+    def arm_geometry(self, v, b, rig: Rig):
+        """(R_o [m], arms) of batch members b (an index array): the rig file's arm length, and the
+        arms' (mk, mg) or None for massless arms (the paper's model; station.model.extended overrides it)."""
         return rig.pendulum_length, None
 
     def system(self, v: dict[str, np.ndarray], rig: Rig) -> "System":
