@@ -44,34 +44,46 @@ def spectral_peaks(t: np.ndarray, y: np.ndarray, n_peaks: int = 2, f_min: float 
 
     dt : the step [s] to resample to (default: t's median interval; callers with several channels
     of one t pass it once)"""
-    tu, yu = uniform(t, y, dt)
-    yu = yu - np.mean(yu)
-    if np.all(np.abs(yu) <= 1e-8):   # np.allclose(yu, 0), NaN included, without its overhead
-        return []
+    return spectral_peaks_rows(t, np.asarray(y)[None], (n_peaks,), f_min, f_max, dt)[0]
+
+
+def spectral_peaks_rows(t: np.ndarray, ys: np.ndarray, n_peaks, f_min: float = 0.02,
+                        f_max: float | None = None, dt: float | None = None) -> list[list[tuple[float, float]]]:
+    """`spectral_peaks` of each row of ys (k, N) at once (one transform for every row; each row's
+    result that of its own call), n_peaks[i] peaks of row i."""
+    dt = float(np.median(np.diff(t))) if dt is None else dt
+    tu = np.arange(t[0], t[-1] + 1e-12, dt)
+    yu = np.array([np.interp(tu, t, y) for y in ys])
+    yu = yu - np.mean(yu, axis=1)[:, None]
     dt = tu[1] - tu[0]
-    n = yu.size
+    n = tu.size
     nfft = 1 << int(np.ceil(np.log2(n * 4)))  # 4x zero padding; the peak is then interpolated
-    spec = np.abs(np.fft.rfft(yu * np.hanning(n), nfft)) ** 2
+    specs = np.abs(np.fft.rfft(yu * np.hanning(n), nfft, axis=1)) ** 2
     f = np.fft.rfftfreq(nfft, dt)
     f_max = f_max if f_max is not None else 0.4 / dt
     ok = (f >= f_min) & (f <= f_max)
-    loc = np.where(ok[1:-1] & (spec[1:-1] > spec[:-2]) & (spec[1:-1] >= spec[2:]))[0] + 1
-    la, lb, lc = (np.log(spec[loc + k] + 1e-300) for k in (-1, 0, 1))
-    den = la - 2 * lb + lc
-    off = np.where(den != 0, 0.5 * (la - lc) / np.where(den != 0, den, 1.0), 0.0)
-    omega = 2 * np.pi * (f[loc] + off * (f[1] - f[0]))
-    power = spec[loc]
     # keep peaks separated by more than the Hann window's main-lobe half-width (2 bins of the record),
     # strongest first (a stable order: equal powers by frequency)
     lobe = 2 * np.pi * 2.0 / (n * dt)
-    kept: list[tuple[float, float]] = []
-    for i in np.argsort(-power, kind="stable"):
-        w = float(omega[i])
-        if all(abs(w - k[0]) > lobe for k in kept):
-            kept.append((w, float(power[i])))
-        if len(kept) == n_peaks:
-            break
-    return kept
+    out = []
+    for row, spec, want in zip(yu, specs, n_peaks):
+        kept: list[tuple[float, float]] = []
+        out.append(kept)
+        if np.all(np.abs(row) <= 1e-8):   # np.allclose(yu, 0), NaN included, without its overhead
+            continue
+        loc = np.where(ok[1:-1] & (spec[1:-1] > spec[:-2]) & (spec[1:-1] >= spec[2:]))[0] + 1
+        la, lb, lc = (np.log(spec[loc + k] + 1e-300) for k in (-1, 0, 1))
+        den = la - 2 * lb + lc
+        off = np.where(den != 0, 0.5 * (la - lc) / np.where(den != 0, den, 1.0), 0.0)
+        omega = 2 * np.pi * (f[loc] + off * (f[1] - f[0]))
+        power = spec[loc]
+        for i in np.argsort(-power, kind="stable"):
+            w = float(omega[i])
+            if all(abs(w - k[0]) > lobe for k in kept):
+                kept.append((w, float(power[i])))
+            if len(kept) == want:
+                break
+    return out
 
 
 def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
@@ -84,11 +96,12 @@ def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
     t = series.t
     dt = float(np.median(np.diff(t)))
     out: dict[str, float] = {}
-    yaw = spectral_peaks(t, omega_b[:, 2], 1, dt=dt)
+    have_acc = np.isfinite(series.y[:, 3:]).any()
+    # the four spectra at once: r_B (yaw), q_B (pitch), and where measured Ay_B (lateral), Ax_B
+    rows = [omega_b[:, 2], omega_b[:, 1]] + ([f_b[:, 1], f_b[:, 0]] if have_acc else [])
+    yaw, pitch, lat, sway = (spectral_peaks_rows(t, np.array(rows), (1, 3, 3, 4), dt=dt) + [[], []])[:4]
     w_psi = yaw[0][0] if yaw else np.sqrt(G0 / R_o) * d / R_o * 2
     out["Iz_B"] = m * G0 * d ** 2 / (R_o * w_psi ** 2)
-    have_acc = np.isfinite(series.y[:, 3:]).any()
-    lat = spectral_peaks(t, f_b[:, 1], 3, dt=dt) if have_acc else []
     # the lateral sway: an Ay_B peak away from the yaw's, for an effective length near the arms'
     lat = [G0 / p[0] ** 2 for p in lat if abs(p[0] - w_psi) > 0.1 * w_psi]
     lat = [R_l for R_l in lat if 0.25 * R_o < R_l < 4 * R_o]
@@ -97,11 +110,10 @@ def inertia_from_frequencies(rig: Rig, series: ImuSeries) -> dict[str, float]:
     # barely moves q_B, is the strongest peak of Ax_B (where it dominates) away from the pitch and yaw
     # peaks, else q_B's next peak. A pair is kept only if it gives a plausible 0 < r < R_o: a short
     # window's spectral leakage can pose as a mode.
-    pitch = spectral_peaks(t, omega_b[:, 1], 3, dt=dt)
     r, k = 0.2 * R_o, None
     if pitch:
         w_pitch = pitch[0][0]
-        cands = [p[0] for p in spectral_peaks(t, f_b[:, 0], 4, dt=dt)] if have_acc else []
+        cands = [p[0] for p in sway]
         cands += [p[0] for p in pitch[1:] if p[1] > 1e-4 * pitch[0][1]]
         for w2 in cands:
             if abs(w2 - w_pitch) < 0.1 * w_pitch or abs(w2 - w_psi) < 0.1 * w_psi:
@@ -219,10 +231,13 @@ def check_swing(rig: Rig, series: ImuSeries) -> None:
                         f"within 50 resolutions ({res.max():.3g} rad/s) of rest; give the aircraft a push")
     # the angle each gyro's swing implies: its amplitude over its dominant frequency
     whole = float(np.median(np.diff(series.t)))
-    for j in np.flatnonzero(ok):
+    channels = np.flatnonzero(ok)
+    complete = [j for j in channels if np.isfinite(rates[:, j]).all()]   # one transform for these
+    spectra = dict(zip(complete, spectral_peaks_rows(series.t, rates[:, complete].T, (1,) * len(complete), dt=whole)))
+    for j in channels:
         x = rates[:, j]
         good = np.isfinite(x)
-        peaks = spectral_peaks(series.t[good], x[good], 1, dt=whole if good.all() else None)
+        peaks = spectra[j] if j in spectra else spectral_peaks(series.t[good], x[good], 1)
         if not peaks:
             continue
         amp = 0.5 * (np.max(x[good]) - np.min(x[good]))

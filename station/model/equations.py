@@ -299,6 +299,12 @@ def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_m
     dob = np.zeros((3, nt))
     dfb = np.empty((3, nt))
     xm, ym, zm = pos[0], pos[1], pos[2]
+    rot = np.zeros(nt, dtype=np.bool_)
+    for c in range(nt):
+        for i in range(3):
+            for j in range(3):
+                if dc_mb[c, i, j] != 0.0:
+                    rot[c] = True
     for n in range(n_s):
         xn = x[n]
         dxn = dx[n]
@@ -327,13 +333,20 @@ def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_m
                          + dpos[2, c] * qdd[3] - dpos[1, c] * qdd[2])
             dfb[1, c] = -R_l * dqdd[1, c] - dR_l[c] * qdd[1] + xm * dqdd[2, c] + dpos[0, c] * qdd[2]
             dfb[2, c] = -xm * dqdd[3, c] - dpos[0, c] * qdd[3]
-        for i in range(3):
-            for c in range(nt):
+        for c in range(nt):
+            d = dest[c]
+            for i in range(3):
                 dw_ = dbias[i, c]
                 df_ = dbias[3 + i, c]
-                for j in range(3):
-                    dw_ += c_mb[i, j] * dob[j, c] + dc_mb[c, i, j] * ob[j]
-                    df_ += c_mb[i, j] * dfb[j, c] + dc_mb[c, i, j] * fb[j]
-                dy[i, dest[c], n] = dw_
-                dy[3 + i, dest[c], n] = df_
+                if rot[c]:   # an orientation column: C_MB's own derivative too
+                    for j in range(3):
+                        dw_ += c_mb[i, j] * dob[j, c] + dc_mb[c, i, j] * ob[j]
+                        df_ += c_mb[i, j] * dfb[j, c] + dc_mb[c, i, j] * fb[j]
+                else:        # dc_mb[c] = 0: the same sums without its zero terms
+                    for j in range(1, 3):
+                        dw_ += c_mb[i, j] * dob[j, c]
+                    for j in range(3):
+                        df_ += c_mb[i, j] * dfb[j, c]
+                dy[i, d, n] = dw_
+                dy[3 + i, d, n] = df_
     return y, dy
