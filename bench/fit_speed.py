@@ -48,19 +48,24 @@ def baseline(series, rig):
         vals.update(zip(free, (z * scale).tolist()))
         return vals
 
+    calls = [0]
+
     def residuals(z, w):
+        calls[0] += 1
         y0, _ = prob.evaluate(values(z), free, sens=False)
         return (prob.residuals(y0) * w)[prob.mask]
 
     w = 1.0 / np.asarray(rig.resolution)
     sol = x0 / scale
+    jacobians = 0
     for _ in range(2):  # relaxation: solve, re-estimate the noise, solve again
         res = scipy.optimize.least_squares(residuals, sol, args=(w,), jac="2-point", method="trf",
                                            x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10)
         sol = res.x
+        jacobians += res.njev
         y0, _ = prob.evaluate(values(sol), free, sens=False)
         w = 1.0 / np.sqrt(prob.noise_var(prob.residuals(y0)))
-    return dict(zip(free, sol * scale)), res.nfev
+    return dict(zip(free, sol * scale)), (res.nfev, calls[0], jacobians)
 
 
 def _hog(stop) -> None:
@@ -149,8 +154,12 @@ def main() -> None:
               f"{len(result.sigma)} free parameters, model {result.model}")
         print(f"  station fit (Gauss-Newton, exact sensitivities): median {t_fit * 1e3:.1f} ms over "
               f"{args.repeat} runs, {result.iterations} iterations, converged={result.converged}  (goal <= 15 ms)")
-        print(f"  baseline least_squares (TRF, 2-point FD): median {t_base * 1e3:.0f} ms, {nfev} residual "
-              f"evaluations in its last pass")
+        last, calls, jacobians = nfev
+        print(f"  baseline least_squares (TRF, 2-point FD): median {t_base * 1e3:.0f} ms, {calls} model "
+              f"evaluations ({jacobians} finite-difference Jacobians; {last} residual evaluations in its last "
+              f"pass), {t_base / calls * 1e3:.2f} ms per evaluation")
+        print("    (its path, and so its Jacobian count, moves with rounding-level changes of the model's "
+              "outputs: compare the evaluation count with another run's before its time)")
         for n in ("r", "Iy_B", "Iz_B"):
             print(f"    {n:5s} station {result.params[n].value:.6g}  baseline {est_b[n]:.6g}  "
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")

@@ -12,9 +12,11 @@ quadratically through w_{n-1}, w_n and w_{n+1},
     x_{n+1} = Phi x_n + Gam1 w_n + Gam2 (w_{n+1} - w_{n-1})/2 + Gam3 (w_{n+1} - 2 w_n + w_{n-1})
     Phi = e^{F h},  Gam_k = h phi_k(F h) G      (phi-functions of exponential integrators)
 
-the predictor taking w_{n+1} ~ 2 w_n - w_{n-1} and the corrector w(x*). Measured against DOP853
-(rtol 1e-11) on the Beaver swing at h = 0.05 s, the largest error is 0.44 % of the q resolution
-(the second-order ETD2 leaves 8 % at h = 0.05 s, a coherent model error worth ~2 sigma on Iz_B).
+the predictor taking w_{n+1} ~ 2 w_n - w_{n-1} and the corrector w(x*). Phi and Gam_k come from
+eq. (5)'s structure, (Fh)^2 = diag(h^2 A, h^2 A): four 4 x 4 series in h^2 A (`discretise3`).
+Measured against DOP853 (rtol 1e-11) on the Beaver swing at h = 0.05 s, the largest error is 0.44 %
+of the q resolution (the second-order ETD2 leaves 8 % at h = 0.05 s, a coherent model error worth
+~2 sigma on Iz_B).
 
 The recursion is the model, and it is differentiated exactly: by the tangent-linear kernel of
 station.model.tangent (real arithmetic) for the linear variant, or by complex step (every quantity
