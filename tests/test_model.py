@@ -118,13 +118,16 @@ def test_second_order_series_is_the_block_exponential(h):
 
 
 def test_discretisation_falls_back_to_the_block_exponential():
-    """A step too long for the series, or a system not of eq. (5)'s form: the block exponential itself."""
+    """A step too long for the series, a system not of eq. (5)'s form, or one with NaN in it: the block
+    exponential itself."""
     rig = load_preset("beaver")
     sy = LinearModel().system(batch(LinearModel().default_parameters(rig).values()), rig)
     long_step = 4.0 * np.sqrt(propagate.SERIES_NORM / np.abs(sy.A).sum(axis=1).max())
     other = sy.F.copy()
     other[:, 0, 0] = -0.1   # a term eq. (5) does not have
-    for F, h in ((sy.F, long_step), (other, 0.05)):
+    diverged = sy.F.copy()
+    diverged[:, 4, 0] = np.nan   # a diverging fit's system: NaN as the block exponential gives it
+    for F, h in ((sy.F, long_step), (other, 0.05), (diverged, 0.05)):
         for got, ref in zip(propagate.discretise3(F, sy.Gm, h), propagate.block_exponential(F, sy.Gm, h)):
             np.testing.assert_array_equal(got, ref)
 
