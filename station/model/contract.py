@@ -56,6 +56,20 @@ def batch(v: Mapping[str, object]) -> dict[str, np.ndarray]:
     return {k: a if a.size == nb else np.broadcast_to(a, (nb,)) for k, a in out.items()}
 
 
+def batch_matrix(dtype, rows: list) -> np.ndarray:
+    """The matrix of `rows` (lists of entries): (rows, cols) for scalar entries, (B, rows, cols) where
+    entries are (B,) arrays, a batch of parameter vectors at once (station.model.generated builds
+    eq. (3)'s matrices with it); the integer entry 0 stays zero without a write."""
+    shapes = {getattr(v, "shape", ()) for row in rows for v in row} - {()}
+    shape = () if not shapes else shapes.pop() if len(shapes) == 1 else np.broadcast_shapes(*shapes)
+    out = np.zeros(shape + (len(rows), len(rows[0])), dtype=dtype)
+    for i, row in enumerate(rows):
+        for j, v in enumerate(row):
+            if not (isinstance(v, int) and v == 0):
+                out[..., i, j] = v
+    return out
+
+
 def complex_step_batch(values: Mapping[str, float], free: Sequence[str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """A batch of 1 + len(free) complex parameter vectors, member k + 1 stepped by i h_k along free[k],
     and the steps h (len(free),)."""

@@ -564,21 +564,8 @@ def _code(expr: sp.Expr, args: Sequence[sp.Symbol]) -> str:
 
 def _matrix_code(name: str, mat: sp.Matrix, args: Sequence[sp.Symbol], indent: str = "    ") -> str:
     rows = [indent + "    [" + ", ".join(_code(v, args) for v in mat.row(i)) + "]," for i in range(mat.rows)]
-    return f"{indent}{name} = _matrix(dtype, [\n" + "\n".join(rows) + f"\n{indent}])\n"
+    return f"{indent}{name} = batch_matrix(dtype, [\n" + "\n".join(rows) + f"\n{indent}])\n"
 
-
-_MATRIX_HELPER = '''def _matrix(dtype, rows: list) -> np.ndarray:
-    """The matrix of `rows` (lists of entries), (rows, cols) for scalar entries, (B, rows, cols)
-    where entries are (B,) arrays (a batch of parameter vectors at once); zero entries stay zero."""
-    shapes = {getattr(v, "shape", ()) for row in rows for v in row} - {()}
-    shape = () if not shapes else shapes.pop() if len(shapes) == 1 else np.broadcast_shapes(*shapes)
-    out = np.zeros(shape + (len(rows), len(rows[0])), dtype=dtype)
-    for i, row in enumerate(rows):
-        for j, v in enumerate(row):
-            if not (isinstance(v, int) and v == 0):
-                out[..., i, j] = v
-    return out
-'''
 
 
 def _function_code(name: str, args: Sequence[sp.Symbol], doc: str, outputs: Sequence[tuple[str, sp.Matrix]]) -> str:
@@ -611,7 +598,7 @@ def generated_source(base: LinearModel, arms: LinearModel | None) -> str:
         "moments [N m] about Y_B, Z_B; M, K, F per unit aircraft mass m. See derive.py for the geometry.\n"
         '"""\n'
         "# GENERATED FILE - DO NOT EDIT. Regenerate with: python -m station.model.derive\n"
-        "from __future__ import annotations\n\nimport numpy as np\n\n"
+        "from __future__ import annotations\n\nimport numpy as np\n\nfrom .contract import batch_matrix\n\n"
         "Scalar = float | complex | np.ndarray\n"
         '"""Arguments may be complex (the estimator takes complex-step derivatives through these), and\n'
         'arrays (B,) of a batch: the results are then (B, rows, cols)."""\n\n'
@@ -620,8 +607,7 @@ def generated_source(base: LinearModel, arms: LinearModel | None) -> str:
         f"R_SECOND_ORDER = {str(base.dependent['R'])!r}\n"
         f"PHI_SECOND_ORDER = {str(base.dependent['phi'])!r}\n"
         '"""Dependent coordinates R [m] and phi [rad] to second order (from the arm constraints)."""\n\n\n',
-        _MATRIX_HELPER,
-        "\n\n",
+
         _function_code(
             "linear_mass_stiffness", lin_args,
             "Mass matrix M [m^2] and stiffness K [m^2/s^2] of eq. (3), both (4, 4), massless arms.\n"

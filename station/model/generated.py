@@ -9,29 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .contract import batch_matrix
+
 Scalar = float | complex | np.ndarray
 """Arguments may be complex (the estimator takes complex-step derivatives through these), and
 arrays (B,) of a batch: the results are then (B, rows, cols)."""
 
-SOURCE_HASH = "57264ebdbeffbe51d57246b0abd2cfd9a4332df23982e4c0279132d7129a53fc"
+SOURCE_HASH = "56b13300482c78d7ce41482f1099f76adf652e16678ddd7fcfd2372f7641d426"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'
 PHI_SECOND_ORDER = 'psi*sigma'
 """Dependent coordinates R [m] and phi [rad] to second order (from the arm constraints)."""
-
-
-def _matrix(dtype, rows: list) -> np.ndarray:
-    """The matrix of `rows` (lists of entries), (rows, cols) for scalar entries, (B, rows, cols)
-    where entries are (B,) arrays (a batch of parameter vectors at once); zero entries stay zero."""
-    shapes = {getattr(v, "shape", ()) for row in rows for v in row} - {()}
-    shape = () if not shapes else shapes.pop() if len(shapes) == 1 else np.broadcast_shapes(*shapes)
-    out = np.zeros(shape + (len(rows), len(rows[0])), dtype=dtype)
-    for i, row in enumerate(rows):
-        for j, v in enumerate(row):
-            if not (isinstance(v, int) and v == 0):
-                out[..., i, j] = v
-    return out
 
 
 def linear_mass_stiffness(
@@ -45,13 +34,13 @@ def linear_mass_stiffness(
     Real or complex (complex-step) scalars, or (B,) arrays of them (then every result is (B, 4, 4)).
     """
     dtype = np.result_type(np.float64, R_o, d, r, e, Iy_m, Iz_m, Iyz_m, g)
-    M = _matrix(dtype, [
+    M = batch_matrix(dtype, [
         [R_o**2, 0, -R_o*e, R_o*r],
         [0, R_o**2, 0, 0],
         [-R_o*e, 0, Iz_m + e**2, -Iyz_m - e*r],
         [R_o*r, 0, -Iyz_m - e*r, Iy_m + r**2],
     ])
-    K = _matrix(dtype, [
+    K = batch_matrix(dtype, [
         [R_o*g, 0, -e*g, 0],
         [0, R_o*g, 0, 0],
         [-e*g, 0, d**2*g/R_o, 0],
@@ -68,7 +57,7 @@ def cg_velocity_jacobian(
     R_o : arm length [m];  r : c.g. depth below P'Q' [m];  e : c.g. lateral offset [m]
     """
     dtype = np.result_type(np.float64, R_o, r, e)
-    J = _matrix(dtype, [
+    J = batch_matrix(dtype, [
         [R_o, 0, -e, r],
         [0, -R_o, 0, 0],
         [0, 0, 0, 0],
@@ -84,7 +73,7 @@ def generalized_force_matrix(
     R_o : arm length [m];  r : c.g. depth below P'Q' [m];  e : c.g. lateral offset [m]
     """
     dtype = np.result_type(np.float64, R_o, r, e)
-    F = _matrix(dtype, [
+    F = batch_matrix(dtype, [
         [R_o, 0, 0, 0],
         [0, -R_o, 0, 0],
         [-e, 0, 0, 1],
@@ -106,13 +95,13 @@ def arms_mass_stiffness(
         (station.model.exact.arm_ratios; a uniform rod of mass m_a: m_a / (3 m), m_a / (2 m))
     """
     dtype = np.result_type(np.float64, R_o, d, r, e, Iy_m, Iz_m, Iyz_m, g, mk, mg)
-    M = _matrix(dtype, [
+    M = batch_matrix(dtype, [
         [R_o**2*(2*mk + 1), 0, -R_o*e, R_o*r],
         [0, R_o**2*(2*mk + 1), 0, 0],
         [-R_o*e, 0, Iz_m + 2*d**2*mk + e**2, -Iyz_m - e*r],
         [R_o*r, 0, -Iyz_m - e*r, Iy_m + r**2],
     ])
-    K = _matrix(dtype, [
+    K = batch_matrix(dtype, [
         [R_o*g*(2*mg + 1), 0, -e*g, 0],
         [0, R_o*g*(2*mg + 1), 0, 0],
         [-e*g, 0, d**2*g*(2*mg + 1)/R_o, 0],

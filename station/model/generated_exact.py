@@ -13,7 +13,7 @@ import numpy as np
 
 from .complexstep import ccos, csin, csqrt
 
-SOURCE_HASH = "57264ebdbeffbe51d57246b0abd2cfd9a4332df23982e4c0279132d7129a53fc"
+SOURCE_HASH = "56b13300482c78d7ce41482f1099f76adf652e16678ddd7fcfd2372f7641d426"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 
