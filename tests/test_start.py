@@ -12,7 +12,7 @@ from station import frames
 from station.constants import G0
 from station.errors import DataError
 from station.estimation.start import (check_swing, inertia_from_frequencies, initial_state_lsq,
-                                      orientation_from_gravity, spectral_peaks)
+                                      orientation_from_gravity, spectral_peaks, spectral_peaks_rows)
 from station.io.presets import load_preset, preset_truth
 from station.model import get_variant
 from station.model.equations import DAMPING, INITIAL_STATE
@@ -43,6 +43,30 @@ def test_spectral_peaks_recover_the_frequencies_of_a_sum_of_sinusoids(irregular)
     assert powers == sorted(powers, reverse=True)
     # a constant has no peak
     assert spectral_peaks(t, np.full(t.size, 0.3), 3) == []
+
+
+def test_spectra_of_several_rows_are_each_rows_own():
+    """spectral_peaks_rows: each row's peaks are exactly those of its own spectral_peaks call; no
+    rows, no peaks."""
+    rng = np.random.default_rng(6)
+    t = np.arange(1200) * 0.05 + rng.uniform(-0.02, 0.02, 1200)
+    rows = np.array([tones(t, rng), np.full(t.size, 0.3), 2.0 * tones(t, rng)])
+    got = spectral_peaks_rows(t, rows, (3, 2, 1))
+    assert got == [spectral_peaks(t, y, n) for y, n in zip(rows, (3, 2, 1))]
+    assert spectral_peaks_rows(t, rows[:0], ()) == []
+
+
+def test_a_gap_in_every_rate_channel_still_gets_start_values():
+    """A dropped sample in each gyro channel: check_swing takes each from its own samples (no channel
+    is complete, so none goes through the shared transform) and the start values come as usual."""
+    rig, series = beaver_swing(0)
+    y = series.y.copy()
+    y[100, 0] = y[200, 1] = y[300, 2] = np.nan
+    gappy = dataclasses.replace(series, y=y)
+    check_swing(rig, gappy)
+    start = inertia_from_frequencies(rig, gappy)
+    truth = preset_truth("beaver").values
+    assert start["Iz_B"] == pytest.approx(truth["Iz_B"], rel=0.02)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

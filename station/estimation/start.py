@@ -51,6 +51,8 @@ def spectral_peaks_rows(t: np.ndarray, ys: np.ndarray, n_peaks, f_min: float = 0
                         f_max: float | None = None, dt: float | None = None) -> list[list[tuple[float, float]]]:
     """`spectral_peaks` of each row of ys (k, N) at once (one transform for every row; each row's
     result that of its own call), n_peaks[i] peaks of row i."""
+    if len(ys) == 0:
+        return []
     dt = float(np.median(np.diff(t))) if dt is None else dt
     tu = np.arange(t[0], t[-1] + 1e-12, dt)
     yu = np.array([np.interp(tu, t, y) for y in ys])
