@@ -6,10 +6,14 @@ scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobia
 and their ratio, first with the machine as it is, then with a CPU hog it starts itself (one busy
 process per core but one: the other core busy, as in the live station). Prints the machine, the
 BLAS and kernel threads and the load average beside every figure, and a fresh interpreter's first
-fit against its warm ones. The swing follows the physics the model describes (the exact physics
-with the rig file's arms for a model with nonlinear-kinematics, else the linear); the baseline
-always fits the linear model. Goals (issue 9): the station's fit at most 15 ms median idle and busy, at
-least 15x the baseline in the same run; a fresh process's first fit at most 50 ms over a warm one.
+fit against its warm ones: once with the fit as the process's first use of numba (the swing read
+from a file, as `station fit` has it), once after numba's own initialisation on another kernel
+(as in a process that simulated its swing first; the live fit process pays both while the first
+swing is recorded, station.estimation.load_kernels). The swing follows the physics the model
+describes (the exact physics with the rig file's arms for a model with nonlinear-kinematics, else
+the linear); the baseline always fits the linear model. Goals (issue 9): the station's fit at most
+15 ms median idle and busy, at least 15x the baseline in the same run; a fresh process's first
+fit at most 50 ms over a warm one.
 
     python bench/fit_speed.py [--repeat N] [--no-busy] [--model NAME]
 """
@@ -92,11 +96,19 @@ def run(series, rig, repeat: int, model: str) -> tuple[float, float, object, dic
 
 
 FRESH = r"""
-import json, sys, time
+import json, pickle, sys, time
+import numpy as np
 from station.estimation import fit
-from station.io.presets import model_physics, simulate_preset
-model = sys.argv[1]
-rig, s = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(model))
+model, path, mode = sys.argv[1], sys.argv[2], sys.argv[3]
+with open(path, "rb") as f:
+    rig, s = pickle.load(f)   # the swing from a file, as `station fit` has it: no kernel has run yet
+t0 = time.perf_counter()
+if mode == "numba-ready":
+    # numba's own first-use cost (its typing and target registries, the runtime's functions) paid
+    # on a kernel the fit does not run: the fit's first call then loads only its kernels
+    from station.model.exact import forcing_vector, rhs
+    rhs(np.zeros(8), np.full(16, 0.5), forcing_vector())
+ready = time.perf_counter() - t0
 t0 = time.perf_counter()
 fit(s, rig, model=model)
 first = time.perf_counter() - t0
@@ -105,19 +117,27 @@ for _ in range(5):
     t0 = time.perf_counter()
     fit(s, rig, model=model)
     warm.append(time.perf_counter() - t0)
-print(json.dumps(dict(first=first, warm=sorted(warm)[2])))
+print(json.dumps(dict(first=first, warm=sorted(warm)[2], ready=ready)))
 """
 
 
-def fresh_process(model: str) -> tuple[float, float]:
-    """A new interpreter's first fit [s] (kernels loaded from the cache the main run filled) and the
-    median of its next five."""
+def fresh_process(model: str, series, rig, mode: str) -> tuple[float, float, float]:
+    """A new interpreter's first fit [s] of the swing read from a file (kernels loaded from the cache
+    the main run filled), the median of its next five, and (mode "numba-ready") the time numba's own
+    initialisation took on another kernel before the fit."""
     import json
+    import pickle
     import subprocess
     import sys
-    out = subprocess.run([sys.executable, "-c", FRESH, model], capture_output=True, text=True, check=True)
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "swing.pkl")
+        with open(path, "wb") as f:
+            pickle.dump((rig, series), f)
+        out = subprocess.run([sys.executable, "-c", FRESH, model, path, mode], capture_output=True, text=True,
+                             check=True)
     r = json.loads(out.stdout.strip().splitlines()[-1])
-    return r["first"], r["warm"]
+    return r["first"], r["warm"], r["ready"]
 
 
 def main() -> None:
@@ -165,10 +185,14 @@ def main() -> None:
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
         other = "" if args.model == "linear" else " (the baseline fits the linear model: not the same problem)"
         print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x){other}")
-    first, warm = fresh_process(args.model)
-    print(f"fresh process: first fit {first * 1e3:.0f} ms (kernels from the cache), then median "
-          f"{warm * 1e3:.0f} ms: +{(first - warm) * 1e3:.0f} ms  (goal <= +50 ms; load average "
-          f"{os.getloadavg()[0]:.2f})")
+    first, warm, _ = fresh_process(args.model, series, rig, "cold")
+    print(f"fresh process, the fit numba's first use: first fit {first * 1e3:.0f} ms (numba's own "
+          f"initialisation and the kernels from the cache), then median {warm * 1e3:.0f} ms: "
+          f"+{(first - warm) * 1e3:.0f} ms  (goal <= +50 ms; load average {os.getloadavg()[0]:.2f})")
+    first, warm, ready = fresh_process(args.model, series, rig, "numba-ready")
+    print(f"fresh process, numba initialised first ({ready * 1e3:.0f} ms on another kernel): first fit "
+          f"{first * 1e3:.0f} ms (its kernels from the cache), then median {warm * 1e3:.0f} ms: "
+          f"+{(first - warm) * 1e3:.0f} ms  (load average {os.getloadavg()[0]:.2f})")
 
 
 if __name__ == "__main__":
