@@ -194,7 +194,7 @@ a larger one goes to the block exponential."""
 
 SERIES_TAIL = 2.0 ** -64
 """The series stops at the first term m whose bound ||X||_1^m / (2m)! is below this (5.4e-20,
-relative to the leading identity): 7 terms at a 0.05 s step, 16 at SERIES_NORM."""
+relative to the leading identity): 7 terms at a 0.05 s step (||X|| ~ 0.02), 14 at SERIES_NORM."""
 
 
 def _series_terms(norm: float) -> int:
@@ -234,7 +234,7 @@ def _second_order_phi(A, Minv, h, nterms, phi, gam1, gam2, gam3):
                 P[i, j] = 1.0 if i == j else 0.0
                 for q in range(5):
                     S[q, i, j] = 0.0
-        # 1 / (2m + q)! for q = 0..4, updated as m grows
+        # term m: P = X^m, weighted by 1 / (2m + q)! into S_q (q = 0..4)
         for m in range(nterms):
             f = 1.0
             for k in range(2, 2 * m + 1):
