@@ -162,6 +162,10 @@ def member_groups(member: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return order, starts
 
 
+OBSERVE_PARTS = 2
+"""`observe_general` takes each trajectory's samples in this many parts (balance between the threads)."""
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
 def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g, order, starts):
     """Eq. (6) with the extensions' forces and the exact output remainder, for states xs (K, N, 8);
@@ -180,7 +184,14 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
     dt = xs.dtype
     y = np.empty((nb, n_s, 6), dtype=dt)
     known = ns.shape[0] > 0
-    for gi in numba.prange(starts.shape[0] - 1):
+    n_groups = starts.shape[0] - 1
+    # each trajectory's samples in OBSERVE_PARTS parts, the parts of every trajectory in turn: the
+    # static blocks of the threads then share the first trajectory's extra members too (samples are
+    # independent, so the result is the same bit for bit)
+    part = (n_s + OBSERVE_PARTS - 1) // OBSERVE_PARTS
+    for task in numba.prange(n_groups * OBSERVE_PARTS):
+        gi = task % n_groups
+        n0 = (task // n_groups) * part
         w = np.empty(4, dtype=dt)
         qdd = np.empty(4, dtype=dt)
         q0 = np.empty(4, dtype=dt)
@@ -188,7 +199,7 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
         fb = np.empty(3, dtype=dt)
         ye = np.empty(6, dtype=dt)
         wk = _work(dt)
-        for n in range(n_s):
+        for n in range(n0, min(n0 + part, n_s)):
             have = -1   # the member whose kinematics wk holds at this sample
             for j in range(starts[gi], starts[gi + 1]):
                 b = order[j]
