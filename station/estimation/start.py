@@ -54,8 +54,9 @@ def spectral_peaks_rows(t: np.ndarray, ys: np.ndarray, n_peaks, f_min: float = 0
     if len(ys) == 0:
         return []
     dt = float(np.median(np.diff(t))) if dt is None else dt
-    tu = np.arange(t[0], t[-1] + 1e-12, dt)
-    yu = np.array([np.interp(tu, t, y) for y in ys])
+    resampled = [uniform(t, y, dt) for y in ys]
+    tu = resampled[0][0]
+    yu = np.array([y for _, y in resampled])
     yu = yu - np.mean(yu, axis=1)[:, None]
     dt = tu[1] - tu[0]
     n = tu.size

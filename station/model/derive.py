@@ -567,7 +567,6 @@ def _matrix_code(name: str, mat: sp.Matrix, args: Sequence[sp.Symbol], indent: s
     return f"{indent}{name} = batch_matrix(dtype, [\n" + "\n".join(rows) + f"\n{indent}])\n"
 
 
-
 def _function_code(name: str, args: Sequence[sp.Symbol], doc: str, outputs: Sequence[tuple[str, sp.Matrix]]) -> str:
     arglist = ", ".join(str(a) for a in args)
     typed = ", ".join(f"{a}: Scalar" for a in args)
@@ -607,7 +606,6 @@ def generated_source(base: LinearModel, arms: LinearModel | None) -> str:
         f"R_SECOND_ORDER = {str(base.dependent['R'])!r}\n"
         f"PHI_SECOND_ORDER = {str(base.dependent['phi'])!r}\n"
         '"""Dependent coordinates R [m] and phi [rad] to second order (from the arm constraints)."""\n\n\n',
-
         _function_code(
             "linear_mass_stiffness", lin_args,
             "Mass matrix M [m^2] and stiffness K [m^2/s^2] of eq. (3), both (4, 4), massless arms.\n"

@@ -13,7 +13,7 @@ import numpy as np
 
 from .complexstep import ccos, csin, csqrt
 
-SOURCE_HASH = "56b13300482c78d7ce41482f1099f76adf652e16678ddd7fcfd2372f7641d426"
+SOURCE_HASH = "a6a9c58570246d9ddc74f52fc8565804c5b28cab1cfd5460684e7ef8f76d7f68"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 

@@ -46,21 +46,6 @@ kernel went from 1.20 to 0.96 ms for a 30 s swing on this project's machine; the
 the flags gained no more and moved y0 by 1.8e-15."""
 
 
-@numba.njit(cache=True)
-def _nominal_step(phi, gam1, x, w, wm, base, wp):
-    """base = Phi x_n + Gam1 w_n and the predictor's w_{n+1} ~ 2 w_n - w_{n-1}, in
-    propagate._propagate3's order and strict arithmetic."""
-    for i in range(8):
-        acc = 0.0
-        for j in range(8):
-            acc += phi[i, j] * x[j]
-        for k in range(4):
-            acc += gam1[i, k] * w[k]
-        base[i] = acc
-    for k in range(4):
-        wp[k] = 2.0 * w[k] - wm[k]
-
-
 @numba.njit(cache=True, fastmath=TANGENT_MATH)
 def _matmul_add(out, a, b, row0):
     """out (n, C) += a[row0:row0 + n] @ b (m, C); the inner loop runs along the columns."""
@@ -153,7 +138,14 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
             for k in range(4):
                 wm[k] = w[k]  # ETD2 start
         dwm = dws[n - 1] if n > 0 else dw
-        _nominal_step(phi, gam1, x, w, wm, base, wp)   # strict arithmetic: y0 as the complex-step path's
+        # nominal, in propagate._propagate3's order
+        for i in range(8):
+            acc = 0.0
+            for j in range(8):
+                acc += phi[i, j] * x[j]
+            for k in range(4):
+                acc += gam1[i, k] * w[k]
+            base[i] = acc
         # tangent: everything but the w_{n+1} term
         dbase[:, :] = 0.0
         _matmul_add(dbase, phi, dx, 0)
@@ -163,8 +155,9 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
         _forcing_add(dbase, dphi, x, 0)
         _forcing_add(dbase, db0[s], w, 0)
         _forcing_add(dbase, dbm[s], wm, 0)
-        # predictor: w_{n+1} ~ 2 w_n - w_{n-1} (wp from _nominal_step)
+        # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
         for k in range(4):
+            wp[k] = 2.0 * w[k] - wm[k]
             for c in range(nc):
                 dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
         _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
