@@ -379,3 +379,88 @@ def test_complex_step_sensitivities_never_run_in_threads():
     assert lin.concurrent_sensitivities(26, 600)
     assert not lin.concurrent_sensitivities(26, 600_000)          # a long record: complex-step blocks
     assert not get_variant("linear+nonlinear-kinematics").concurrent_sensitivities(26, 600)
+
+
+# --- a joint fit's information matrix by its blocks -----------------------------------------------
+
+def _arrow_matrix(rng, shared: int, own: tuple[int, ...]):
+    """A positive-definite arrow matrix (Arrow) on `shared` + sum(own) parameters, scaled per
+    parameter as information matrices are, and each swing's positions."""
+    n = shared + sum(own)
+    Mi = np.zeros((n, n))
+    a = shared
+    places = []
+    for k in own:
+        idx = np.r_[np.arange(shared), np.arange(a, a + k)]
+        X = rng.standard_normal((3 * idx.size, idx.size))
+        Mi[np.ix_(idx, idx)] += X.T @ X
+        places.append(idx)
+        a += k
+    scale = 10.0 ** rng.uniform(-4, 6, n)
+    return Mi * np.outer(scale, scale), places
+
+
+def test_an_arrow_matrix_is_inverted_by_its_blocks_as_the_svd_does():
+    """decompose on a joint fit's arrow matrix: its block inverse is the dense SVD's pseudo-inverse
+    (to 1e-11 relative, the matrix's condition ~1e3 x rounding), every candidate step is the dense
+    path's, and a swing's own block made singular (a direction the SVD drops) falls back to the
+    dense SVD, which reports the dropped direction."""
+    rng = np.random.default_rng(3)
+    opts = FitOptions()
+    Mi, places = _arrow_matrix(rng, 5, (21, 19, 21, 22))
+    arrow = solver.Arrow.of(places, Mi.shape[0])
+    assert arrow.shared.tolist() == [0, 1, 2, 3, 4] and [o.size for o in arrow.own] == [21, 19, 21, 22]
+    g = rng.standard_normal(Mi.shape[0]) * np.sqrt(np.diag(Mi))
+    block = solver.decompose(Mi, opts.svd_threshold, arrow=arrow)
+    dense = solver._decompose(Mi, opts.svd_threshold)
+    assert isinstance(block, solver.BlockInverse)
+    names = [f"p{k}" for k in range(Mi.shape[0])]
+    inv_b, dropped_b = solver.pseudo_inverse(block, names)
+    inv_d, dropped_d = solver.pseudo_inverse(dense, names)
+    assert dropped_b == dropped_d == ()
+    d = np.sqrt(np.diag(inv_d))
+    assert np.max(np.abs(inv_b - inv_d) / np.outer(d, d)) < 1e-11
+    for cb, cd in zip(solver._steps(block, g), solver._steps(dense, g)):
+        assert np.max(np.abs(cb - cd) * np.sqrt(np.diag(Mi))) < 1e-11 * np.linalg.norm(cd * np.sqrt(np.diag(Mi)))
+    # the last swing's last parameter made (numerically) redundant: the SVD must decide
+    singular = Mi.copy()
+    last = places[-1]
+    singular[last[-1], :] = singular[last[-2], :]
+    singular[:, last[-1]] = singular[:, last[-2]]
+    dec = solver.decompose(singular, opts.svd_threshold, arrow=arrow)
+    assert not isinstance(dec, solver.BlockInverse)
+    assert len(solver.pseudo_inverse(dec, names)[1]) == 1
+    # with held directions, and for one swing, the dense decomposition as before
+    C = np.zeros((Mi.shape[0], 1))
+    C[0, 0] = 1.0
+    assert not isinstance(solver.decompose(Mi, opts.svd_threshold, C, arrow), solver.BlockInverse)
+    assert solver.Arrow.of(places[:1], Mi.shape[0]) is None
+    assert solver.Arrow.of(places[:2] + [None], Mi.shape[0]) is None
+
+
+def test_a_joint_fit_by_the_block_inverse_gives_the_dense_svd_s_numbers(monkeypatch):
+    """Three swings (68 free parameters: the arrow path): the estimates, Cramer-Rao and corrected
+    sigmas are those of the same fit with the dense SVD throughout, to 1e-9 relative, and the block
+    inverse was used."""
+    monkeypatch.setenv("STATION_SWING_THREADS", "1")
+    kinds = []
+    original = solver.decompose
+
+    def spy(*args, **kwargs):
+        dec = original(*args, **kwargs)
+        kinds.append(isinstance(dec, solver.BlockInverse))
+        return dec
+
+    monkeypatch.setattr(solver, "decompose", spy)
+    block = _joint_numbers(monkeypatch, "1")
+    assert kinds and all(kinds)
+    monkeypatch.setattr(solver, "ARROW_MIN", 10 ** 9)
+    kinds.clear()
+    dense = _joint_numbers(monkeypatch, "1")
+    assert kinds and not any(kinds)
+    for a, b in zip(block[0], dense[0]):
+        assert a[0] == b[0] and a[1] == pytest.approx(b[1], rel=1e-9, abs=1e-12)
+    for which in (1, 2):
+        for ra, rb in zip(block[which], dense[which]):
+            for (na, sa), (nb, sb) in zip(ra, rb):
+                assert na == nb and sa == pytest.approx(sb, rel=1e-9)

@@ -144,6 +144,10 @@ class TiedSwingTerm(SwingTerm):
     inputs: tuple[str, ...] = ()
     tied: tuple[str, ...] = ()
 
+    def positions(self, free):
+        """None: the tied parameters' sensitivities reach the tie's inputs (no block structure)."""
+        return None
+
     def _local(self, gvals, free):
         vals = {n: gvals[g] for n, g in self.to_global.items() if n not in self.tied}
         vals.update({n: float(np.real(v)) for n, v in self.tie(gvals).items()})

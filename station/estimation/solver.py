@@ -87,6 +87,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 
 from ..errors import FitError
 from ..params import EXCLUDED, ParameterSet
@@ -197,6 +198,12 @@ class SwingTerm:
         index = {g: k for k, g in enumerate(free)}
         return vals, lfree, np.array([index[self.to_global[n]] for n in lfree], dtype=np.intp)
 
+    def positions(self, free: list[str]) -> np.ndarray | None:
+        """The positions (k,) among the global free parameters of this swing's free ones (where its
+        moments are placed: Arrow); None where they are functions of the global ones (a tie)."""
+        index = {g: k for k, g in enumerate(free)}
+        return np.array([index[g] for g in self.to_global.values() if g in index], dtype=np.intp)
+
     def evaluate(self, gvals: dict[str, float], free: list[str], sens: bool = True):
         """y0 (N,6) and sensitivities (len(free), N, 6) to the global free parameters."""
         vals, lfree, place = self._local(gvals, free)
@@ -295,19 +302,139 @@ def _decompose(Mi: np.ndarray, threshold: float, held: np.ndarray | None = None)
     return d, B @ Ur, s, Vrt @ B.T, s > threshold * s[0]
 
 
+ARROW_MIN = 64
+"""Free parameters from which a joint fit's information matrix is inverted through its block
+structure (Arrow) instead of one dense SVD: below, the SVD costs less than a millisecond."""
+
+ARROW_MARGIN = 1e3
+"""The block inverse stands for the SVD pseudo-inverse only where a bound on the normalised
+matrix's condition proves every singular value above ARROW_MARGIN x svd_threshold x the largest:
+then the SVD drops none, and its pseudo-inverse is the inverse."""
+
+
+@dataclass(frozen=True)
+class Arrow:
+    """The block structure of a joint fit's information matrix.
+
+    shared : (h,) positions of the free parameters that several swings share
+    own : per swing, the positions of its own free parameters (disjoint)
+
+    Each swing's moments are placed among its own and the shared parameters alone (SwingTerm), so
+    the entries between two swings' own parameters are zero and the normalised matrix is an arrow,
+    N = [[A, B], [B^T, D]] with D = diag(D_1, ..., D_k): `_arrow_inverse` inverts it in flops
+    linear in the swings (the dense SVD's grow with their cube).
+    """
+
+    shared: np.ndarray
+    own: tuple[np.ndarray, ...]
+
+    @classmethod
+    def of(cls, positions: list[np.ndarray | None], n: int) -> "Arrow | None":
+        """The arrow of swings whose free parameters sit at `positions` among n (SwingTerm.positions);
+        None where it would not pay (one swing, n < ARROW_MIN) or a swing's parameters are not a
+        subset of the global ones (a tie's linear map)."""
+        if len(positions) < 2 or n < ARROW_MIN or any(p is None for p in positions):
+            return None
+        count = np.zeros(n, dtype=np.intp)
+        for p in positions:
+            count[p] += 1
+        if np.any(count == 0):
+            return None
+        return cls(np.flatnonzero(count > 1), tuple(p[count[p] == 1] for p in positions))
+
+
+def _arrow_inverse(N: np.ndarray, arrow: Arrow) -> np.ndarray | None:
+    """N^-1 (n, n) of the normalised arrow matrix (Arrow) by its blocks: Cholesky factors of each
+    swing's own block D_i and of the Schur complement of D, S = A - sum_i B_i D_i^-1 B_i^T:
+
+        N^-1 = [[S^-1, -S^-1 W^T], [-W S^-1, D^-1 + W S^-1 W^T]],   W = D^-1 B^T
+
+    None where a block is not positive definite (the dense SVD then decides what to drop)."""
+    s = arrow.shared
+    n = N.shape[0]
+    inv = np.zeros((n, n))
+    W = np.zeros((n, s.size))   # D^-1 B^T, its rows at the own positions
+    schur = N[np.ix_(s, s)]
+    try:
+        for idx in arrow.own:
+            Di = scipy.linalg.cho_solve(scipy.linalg.cho_factor(N[np.ix_(idx, idx)], lower=True, check_finite=False),
+                                        np.eye(idx.size), check_finite=False)
+            Wi = Di @ N[np.ix_(idx, s)]
+            schur = schur - N[np.ix_(s, idx)] @ Wi
+            inv[np.ix_(idx, idx)] = Di
+            W[idx] = Wi
+        Sinv = scipy.linalg.cho_solve(scipy.linalg.cho_factor(schur, lower=True, check_finite=False),
+                                      np.eye(s.size), check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    WS = W @ Sinv
+    inv[np.ix_(s, s)] = Sinv
+    inv[:, s] -= WS
+    inv[s, :] -= WS.T
+    inv += WS @ W.T
+    return inv
+
+
+class BlockInverse:
+    """A decomposition (as `_decompose` returns) of an arrow information matrix by its blocks.
+
+    inverse : Mi^-1 (n, n), which is Mi^+ (no singular value is dropped: ARROW_MARGIN)
+    The dense SVD is computed only where a caller needs the singular directions themselves
+    (`dense`: the Levenberg-Marquardt steps, the probes of held directions).
+    """
+
+    def __init__(self, Mi: np.ndarray, threshold: float, inverse: np.ndarray):
+        self.Mi, self.threshold, self.inverse = Mi, threshold, inverse
+        self._dense = None
+
+    def dense(self):
+        """The dense decomposition (d, U, s, Vt, keep) of `_decompose`."""
+        if self._dense is None:
+            self._dense = _decompose(self.Mi, self.threshold)
+        return self._dense
+
+
+def decompose(Mi: np.ndarray, threshold: float, held: np.ndarray | None = None, arrow: Arrow | None = None):
+    """`_decompose`, or for a joint fit's arrow matrix without held directions its BlockInverse
+    where a bound proves the SVD would drop no direction:
+
+        lambda_min >= 1 / ||N^-1||_F,   lambda_max <= max_i sum_j |N_ij|   (Gershgorin)
+
+    so lambda_min / lambda_max above ARROW_MARGIN x threshold keeps every singular value."""
+    if arrow is not None and (held is None or held.shape[1] == 0):
+        d = np.sqrt(np.diag(Mi))
+        with np.errstate(all="ignore"):
+            N = Mi / np.outer(d, d)
+            inv = _arrow_inverse(N, arrow) if np.all(np.isfinite(N)) else None
+            if inv is not None and 1.0 / np.linalg.norm(inv) > ARROW_MARGIN * threshold * np.abs(N).sum(1).max():
+                return BlockInverse(Mi, threshold, inv / np.outer(d, d))
+    return _decompose(Mi, threshold, held)
+
+
+def _dense(dec):
+    """The dense decomposition (d, U, s, Vt, keep) of either kind."""
+    return dec.dense() if isinstance(dec, BlockInverse) else dec
+
+
 def _steps(dec, g: np.ndarray):
     """Candidate steps: Gauss-Newton (SVD pseudo-inverse), its half, then Levenberg-Marquardt."""
-    d, U, s, Vt, keep = dec
-    proj = U[:, keep].T @ (g / d)
-    full = (Vt[keep].T @ (proj / s[keep])) / d
+    if isinstance(dec, BlockInverse):
+        full = dec.inverse @ g
+    else:
+        d, U, s, Vt, keep = dec
+        full = (Vt[keep].T @ ((U[:, keep].T @ (g / d)) / s[keep])) / d
     yield full
     yield 0.5 * full
+    d, U, s, Vt, keep = _dense(dec)   # computed only if the full and half steps both fail
+    proj = U[:, keep].T @ (g / d)
     for lam in (1e-6, 1e-4, 1e-2, 1e-1, 1.0, 10.0, 100.0):
         yield (Vt[keep].T @ (proj / (s[keep] + lam * s[0]))) / d
 
 
 def pseudo_inverse(dec, names: list[str]) -> tuple[np.ndarray, tuple[DroppedDirection, ...]]:
     """The pseudo-inverse of the information matrix and the dropped directions, by name."""
+    if isinstance(dec, BlockInverse):
+        return dec.inverse, ()
     d, U, s, Vt, keep = dec
     inv = (Vt[keep].T / s[keep]) @ U[:, keep].T
     dropped = tuple(DroppedDirection(dict(zip(names, Vt[k].tolist())), float(s[k] / s[0]))
@@ -333,7 +460,7 @@ def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: 
     there [nats];  bounds : (lo, hi), which clip the probes;  cost_at : the cost at other parameters
     [nats] (inf where the model diverges);  limit : most directions to hold
     """
-    d, U, s, Vt, keep = dec
+    d, U, s, Vt, keep = _dense(dec)
     lo, hi = bounds
     found: list[tuple[int, float]] = []
     for k in np.argsort(s):
@@ -497,6 +624,8 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         Ss = [mom.subset(keep) for mom in Ss]
     if not free:
         raise FitError("no free parameter affects the measured outputs")
+    # a joint fit's information matrix is an arrow (Arrow): inverted by its blocks where that is exact
+    arrow = Arrow.of([sw.positions(free) for sw in swings], len(free))
 
     vs = residuals(ys)
     J = cost(vs)
@@ -525,7 +654,7 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
         p = np.array([vals[n] for n in free])
         limit = int(opts.hold_fraction * len(free)) - len(held)
         found = _probe(dec, Mi, g, p, J, (lo, hi), cost_at, limit, opts)
-        d, _, s, Vt, _ = dec
+        d, _, s, Vt, _ = _dense(dec)
         for k, lam in found:
             v = Vt[k]
             C = np.column_stack([C, d * v])
@@ -537,12 +666,12 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
 
     for _ in range(opts.max_iterations):
         Mi, g = info(Ss, vs)
-        dec = _decompose(Mi, opts.svd_threshold, C)
+        dec = decompose(Mi, opts.svd_threshold, C, arrow)
         probed = creeping >= opts.hold_patience
         if probed:
             creeping = 0
             if hold_more(dec, Mi, g):
-                dec = _decompose(Mi, opts.svd_threshold, C)
+                dec = decompose(Mi, opts.svd_threshold, C, arrow)
         while True:
             Minv, _ = pseudo_inverse(dec, free)
             dp = Minv @ g
@@ -574,7 +703,7 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
             if (not accepted and not probed and opts.hold and 0.5 * decrement > opts.hold_decrease
                     and hold_more(dec, Mi, g)):
                 probed = True
-                dec = _decompose(Mi, opts.svd_threshold, C)
+                dec = decompose(Mi, opts.svd_threshold, C, arrow)
                 continue
             break
         if decrement < opts.grad_tol and len(history) > 1:
@@ -606,7 +735,7 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     if Ss is None:  # no step was accepted after the sensitivities were let go: the same S again
         ys, Ss = evaluate_all(vals)
     Mi, _ = info(Ss, vs)
-    cov, dropped = pseudo_inverse(_decompose(Mi, opts.svd_threshold), free)
+    cov, dropped = pseudo_inverse(decompose(Mi, opts.svd_threshold, arrow=arrow), free)
     mids = each_swing(lambda a: a[0].coloured_middle(vals, free, a[1], a[2]), zip(swings, Ss, vs),
                       all(mom.S is not None or sw.concurrent(free) for sw, mom in zip(swings, Ss)))
     mid = sum(mids)
