@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 # package -> the project packages it may import (besides itself). "station.<leaf>" names the shared
 # value modules at the top of the package.
-VALUES = {"station", "station._runtime", "station.constants", "station.errors", "station.params", "station.frames",
+VALUES = {"station", "station._runtime", "station._aot", "station.constants", "station.errors", "station.params", "station.frames",
           "station.series", "station.rig"}
 ALLOWED: dict[str, set[str]] = {
     "values": VALUES,
@@ -40,7 +40,9 @@ ALLOWED: dict[str, set[str]] = {
                              "station.diagnosis", "station.aircraft", "drivers"},
     "drivers": set(),
     "station.drivers": {"drivers"},   # the drivers/ folder re-exported under an unambiguous name
-    "infrastructure": set(),   # station._runtime: numba's kernel cache (reads the sources' bytes), BLAS threads
+    # station._runtime: numba's kernel cache (reads the sources' bytes), BLAS threads; station._aot: the
+    # kernels' ahead-of-time twins (builds and loads an extension module in that cache)
+    "infrastructure": set(),
 }
 CORE = ("values", "station.swings", "station.model", "station.simulation", "station.estimation",
         "station.report", "station.diagnosis", "station.aircraft")
@@ -104,7 +106,7 @@ def _project(mod: str) -> str | None:
 def _layer(name: str) -> str:
     if name == "drivers" or name.startswith("drivers."):
         return "drivers"
-    if name == "station._runtime":
+    if name in ("station._runtime", "station._aot"):
         return "infrastructure"
     if name in VALUES:
         return "values"

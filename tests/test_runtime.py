@@ -75,10 +75,12 @@ def test_station_compile_runs_every_step_and_leaves_kernels_in_the_cache(tmp_pat
     assert proc.returncode == 0, proc.stderr[-400:]
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("kernel cache: ")
-    assert [ln.split("]")[0].strip() for ln in lines[1:5]] == ["[1/4", "[2/4", "[3/4", "[4/4"]
+    assert [ln.split("]")[0].strip() for ln in lines[1:6]] == ["[1/5", "[2/5", "[3/5", "[4/5", "[5/5"]
+    assert "ahead of time" in lines[5] and "not built" not in lines[5]
     assert lines[-1].startswith("kernels compiled and cached in ")
     cache = Path(lines[0].split(": ", 1)[1])
     assert any(cache.rglob("*.nbc"))
+    assert list(cache.glob("station_aot_*.json"))   # the ahead-of-time twins and their record
 
 
 def test_station_compile_says_when_the_cache_kept_nothing(monkeypatch, capsys):
@@ -96,7 +98,9 @@ def test_station_compile_says_when_the_cache_kept_nothing(monkeypatch, capsys):
 def test_load_kernels_loads_what_a_fit_runs(tmp_path):
     """station.estimation.load_kernels (the live fit process's warm-up) leaves the propagation,
     output and tangent kernels loaded in a new process, and the fit that follows runs no kernel
-    that was not (every dispatcher's signatures are the same after the fit as before it)."""
+    that was not (every dispatcher's signatures are the same after the fit as before it). The
+    tangent kernels are those of the JIT with STATION_AOT=0, else their ahead-of-time twins
+    (station._aot), which need no loading: their JIT dispatchers stay uncompiled."""
     body = ("import numba, json\n"
             "from station.estimation import fit, load_kernels\n"
             "from station.io.presets import load_preset, preset_truth\n"
@@ -113,14 +117,21 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
             "load_kernels(rig, model)\n"
             "loaded = sigs()\n"
             "fit(s, rig, model=model)\n"
-            "print(json.dumps([before, loaded, sigs()]))\n")
-    proc = subprocess.run([sys.executable, "-c", body], cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-600:]
+            "from station import _aot\n"
+            "print(json.dumps([before, loaded, sigs(), _aot.load() is not None]))\n")
     import json
-    before, loaded, after = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert all(n == 0 for n in before.values()), before
-    assert all(n >= 1 for n in loaded.values()), loaded
-    assert after == loaded
+    for aot in ("0", "1"):
+        proc = subprocess.run([sys.executable, "-c", body], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                              env=dict(os.environ, STATION_AOT=aot))
+        assert proc.returncode == 0, proc.stderr[-600:]
+        before, loaded, after, twins = json.loads(proc.stdout.strip().splitlines()[-1])
+        assert twins == (aot == "1") or (aot == "1" and not list(Path(_cache()).glob("station_aot_*")))
+        assert all(n == 0 for n in before.values()), before
+        tangent = {"propagate_tangent", "observe_tangent"}
+        assert all(n >= 1 for k, n in loaded.items() if not twins or k not in tangent), loaded
+        if twins:
+            assert all(loaded[k] == 0 for k in tangent), loaded   # served by the twins
+        assert after == loaded
 
 
 CHURN = ("import resource, numpy as np, station\n"
@@ -152,3 +163,10 @@ def test_the_fits_array_churn_reuses_heap_pages_after_import():
     tuned, default = faults(""), faults("default")
     assert default > 50 * 4 * 100, default      # the default faults most of every array's pages
     assert tuned < 0.05 * default, (tuned, default)
+
+
+def _cache() -> str:
+    """The kernel cache this process uses (station._runtime)."""
+    import numba
+    import station  # noqa: F401  (sets NUMBA_CACHE_DIR)
+    return str(numba.config.CACHE_DIR or os.environ.get("NUMBA_CACHE_DIR", ""))

@@ -54,11 +54,23 @@ def compile_cmd() -> None:
     click.echo(f"kernel cache: {cache_directory()}")
     total = time.perf_counter()
     cpu = time.process_time()
-    for k, (label, step) in enumerate(_steps(), start=1):
+    steps = _steps()
+    for k, (label, step) in enumerate(steps, start=1):
         t0 = time.perf_counter()
-        click.echo(f"  [{k}/4] {label} ...", nl=False)
+        click.echo(f"  [{k}/{len(steps) + 1}] {label} ...", nl=False)
         step()
         click.echo(f" {time.perf_counter() - t0:.1f} s")
+    t0 = time.perf_counter()
+    click.echo(f"  [{len(steps) + 1}/{len(steps) + 1}] the linear fit's kernels ahead of time (a fresh process's "
+               "first fit) ...", nl=False)
+    from .. import _aot
+    try:
+        _aot.build()
+        click.echo(f" {time.perf_counter() - t0:.1f} s")
+    except _aot.BuildError as exc:
+        click.echo(" not built")
+        click.echo(f"warning: {exc}: a fresh process's first fit loads the JIT kernels instead (numba's "
+                   "initialisation, a few tenths of a second)", err=True)
     took = f"{time.perf_counter() - total:.1f} s ({time.process_time() - cpu:.1f} s of CPU)"
     if cache_is_empty():
         click.echo(f"warning: kernels compiled in {took} but the cache could not keep them (read-only or full "

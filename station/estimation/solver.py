@@ -89,6 +89,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from .. import _aot
 from ..errors import FitError
 from ..params import EXCLUDED, ParameterSet
 from .identifiability import DroppedDirection, HeldDirection
@@ -171,7 +172,14 @@ def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
         if _pool is None or _pool[0] != os.getpid():
             _pool = (os.getpid(), ThreadPoolExecutor(max_workers=n, thread_name_prefix="station-swing"))
         pool = _pool[1]
-    return list(pool.map(fn, items))
+    return list(pool.map(lambda x: _in_thread(fn, x), items))
+
+
+def _in_thread(fn: Callable, x):
+    """fn(x) in a swing thread: its kernels overlap the other threads', so it takes the JIT
+    kernels, which release the GIL (station._aot: the ahead-of-time twins hold it)."""
+    with _aot.threads():
+        return fn(x)
 
 
 @dataclass

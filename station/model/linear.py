@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import frames
+from .._aot import run as _run
 from ..constants import G0
 from ..params import EXCLUDED, FIXED, FREE, Parameter, ParameterSet
 from ..rig import Rig
@@ -293,8 +294,8 @@ class LinearModel(Variant):
         """C_MB (B,3,3): the small-rotation correction applied to the rig file's nominal orientation."""
         rho = np.stack([v["rho_x_M"], v["rho_y_M"], v["rho_z_M"]], -1)
         kind = np.complex128 if np.iscomplexobj(rho) else np.float64
-        return imu_dcm(np.ascontiguousarray(rho, dtype=kind),
-                       _nominal_dcm(tuple(float(a) for a in rig.imu_orientation_deg), kind))
+        return _run(imu_dcm, np.ascontiguousarray(rho, dtype=kind),
+                    _nominal_dcm(tuple(float(a) for a in rig.imu_orientation_deg), kind))
 
 
 @functools.lru_cache(maxsize=64)

@@ -32,6 +32,7 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from .._aot import run as _run
 from .equations import damping
 from .exact import _work
 from .forcing import general_with, remainder
@@ -303,7 +304,7 @@ def discretise3(F: np.ndarray, G: np.ndarray, h: float):
         if norm <= SERIES_NORM:
             out = (np.empty((nb, 8, 8), np.complex128), np.empty((nb, 8, 4), np.complex128),
                    np.empty((nb, 8, 4), np.complex128), np.empty((nb, 8, 4), np.complex128))
-            _second_order_phi(A, Minv, float(h), _series_terms(norm), *out)
+            _run(_second_order_phi, A, Minv, float(h), _series_terms(norm), *out)
             return out
     return block_exponential(F, G, h)
 

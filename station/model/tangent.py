@@ -29,6 +29,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .._aot import run as _run
 from ..constants import G0
 from ..errors import StationError
 from .equations import (DAMPING, INITIAL_STATE, OUTPUT_BIAS, OUTPUT_POSITION, OUTPUT_ROTATION,
@@ -222,8 +223,8 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
     n1 = grid.n_steps + 1
     xs, ws = np.empty((n1, 8)), np.empty((n1, 4))
     dxs, dws = np.empty((n1, 8, npc)), np.empty((n1, 4, npc))
-    propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, dx0,
-                      int(grid.n_steps), xs, ws, dxs, dws)
+    _run(propagate_tangent, phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, dx0,
+         int(grid.n_steps), xs, ws, dxs, dws)
 
     node = grid.nodes(t)
     if node is not None and node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
@@ -261,10 +262,10 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
             dR_l[c] = 1.0
     pos = np.array([values[n] for n in OUTPUT_POSITION], dtype=float)
     bias = np.array([values[n] for n in OUTPUT_BIAS], dtype=float)
-    y, dy = observe_tangent(np.ascontiguousarray(x), np.ascontiguousarray(dx), A, Minv, jac, dc,
-                            dA, dMinv, djac, ddc, pos, float(values["R_l"]), nominal(cmb), bias,
-                            float(rig.pendulum_length), G0, dpos, dR_l, dc_mb, dbias,
-                            np.array([free.index(n) for n in cols], dtype=np.intp))
+    y, dy = _run(observe_tangent, np.ascontiguousarray(x), np.ascontiguousarray(dx), A, Minv, jac, dc,
+                 dA, dMinv, djac, ddc, pos, float(values["R_l"]), nominal(cmb), bias,
+                 float(rig.pendulum_length), G0, dpos, dR_l, dc_mb, dbias,
+                 np.array([free.index(n) for n in cols], dtype=np.intp))
     # S (len(free), N, 6) as a view of the channel-first array: Problem.moments' per-channel
     # S_j (n, N) are then contiguous without a copy
     return y, np.moveaxis(dy, 0, 2)
