@@ -210,6 +210,16 @@ def load() -> dict | None:
     return _module or None
 
 
+def jit_loaded() -> bool:
+    """Whether every kernel of KERNELS has a JIT specialisation in this process (numba initialised
+    and the kernels loaded: a swing thread starts at no cost)."""
+    for mod, fn in KERNELS:
+        disp = getattr(sys.modules.get(mod), fn, None)
+        if disp is None or not disp.signatures:
+            return False
+    return True
+
+
 class threads:
     """Context: the calling thread overlaps its kernels with other threads' (a swing thread), so it
     takes the JIT kernels, which release the GIL."""

@@ -3,6 +3,7 @@ clipping and the Levenberg-Marquardt fallback of the modified Gauss-Newton itera
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -353,8 +354,10 @@ def _joint_numbers(monkeypatch, threads: str):
     original = solver.each_swing
 
     def counting(fn, items, concurrent):
-        calls.append(concurrent)
-        return original(fn, items, concurrent)
+        def where(x):
+            calls.append(threading.current_thread().name.startswith("station-swing"))
+            return fn(x)
+        return original(where, items, concurrent)
 
     monkeypatch.setattr(solver, "each_swing", counting)
     res = fit_joint(data, "linear")
@@ -364,12 +367,21 @@ def _joint_numbers(monkeypatch, threads: str):
 
 def test_a_joint_fits_swings_in_threads_give_the_serial_numbers_bit_for_bit(monkeypatch):
     """The swings of a joint fit are independent blocks: evaluated in threads (STATION_SWING_THREADS
-    = 3) the estimates, the Cramer-Rao and the corrected sigmas are those of the serial fit (= 1),
-    float for float, and the threads were used (the linear model's tangent path is concurrent)."""
-    threaded = _joint_numbers(monkeypatch, "3")
+    = 3, by the JIT kernels) the estimates, the Cramer-Rao and the corrected sigmas are those of the
+    serial fit (= 1, by the ahead-of-time twins where they are built), float for float, and the
+    threads were used (the linear model's tangent path is concurrent). Where the twins are loaded
+    and the JIT kernels are not, a joint fit of fewer than THREADS_PAY_SWINGS swings runs serially
+    (no numba initialisation to pay for the threads)."""
+    from station import _aot
+    with monkeypatch.context() as m:
+        m.setattr(_aot, "jit_loaded", lambda: True)
+        threaded = _joint_numbers(m, "3")
     serial = _joint_numbers(monkeypatch, "1")
     assert threaded[:3] == serial[:3]
-    assert any(threaded[3])   # evaluations that could run in threads did
+    assert any(threaded[3]) and not any(serial[3])   # evaluations that could run in threads did
+    if _aot.load() is not None:
+        monkeypatch.setattr(_aot, "jit_loaded", lambda: False)
+        assert not any(_joint_numbers(monkeypatch, "3")[3])
 
 
 def test_complex_step_sensitivities_never_run_in_threads():

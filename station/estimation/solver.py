@@ -157,15 +157,26 @@ def swing_threads() -> int:
     return max(1, min(cpus, MAX_SWING_THREADS))
 
 
+THREADS_PAY_SWINGS = 32
+"""A joint fit in a process whose JIT tangent kernels are not loaded yet, but whose ahead-of-time
+twins are (station._aot), runs its swings serially by the twins below this many swings: the
+threads, which need the JIT (the twins hold the GIL), gain ~30 % of the swings' time on 2 cores
+(13 ms a 30 s swing on this project's machine), and numba's first-use initialisation with the
+kernels' loading costs ~0.45 s once."""
+
+
 def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
     """[fn(item) for item in items], the items in threads at once where `concurrent` (the work runs
-    no parallel kernel: Variant.concurrent_sensitivities) and more than one thread is allowed. The
-    swings are independent blocks of the likelihood and every sum over them is taken in order
-    afterwards, so the result is the same, number for number, either way. A pool per process (a
-    forked child makes its own)."""
+    no parallel kernel: Variant.concurrent_sensitivities), more than one thread is allowed and the
+    threads' JIT kernels are loaded or worth loading (THREADS_PAY_SWINGS). The swings are
+    independent blocks of the likelihood and every sum over them is taken in order afterwards, so
+    the result is the same, number for number, either way (the twins' numbers are the JIT's). A
+    pool per process (a forked child makes its own)."""
     global _pool
     items = list(items)
     n = swing_threads()
+    if concurrent and len(items) < THREADS_PAY_SWINGS and not _aot.jit_loaded() and _aot.load() is not None:
+        concurrent = False
     if not concurrent or n < 2 or len(items) < 2:
         return [fn(x) for x in items]
     with _pool_lock:
