@@ -450,6 +450,18 @@ def test_an_arrow_matrix_is_inverted_by_its_blocks_as_the_svd_does():
     assert solver.Arrow.of(places[:2] + [None], Mi.shape[0]) is None
 
 
+@pytest.mark.parametrize("shared, own", [(0, (30, 40)), (5, (0, 40, 30))])
+def test_the_block_inverse_of_an_arrow_without_shared_or_own_parameters(shared, own):
+    """Edge cases of the arrow: no shared parameter (block diagonal), a swing with no parameter of its
+    own (every one shared): the block inverse is the inverse to rounding."""
+    Mi, places = _arrow_matrix(np.random.default_rng(1), shared, own)
+    dec = solver.decompose(Mi, FitOptions().svd_threshold, arrow=solver.Arrow.of(places, Mi.shape[0]))
+    assert isinstance(dec, solver.BlockInverse)
+    inv = np.linalg.inv(Mi)
+    d = np.sqrt(np.diag(inv))
+    assert np.max(np.abs(dec.inverse - inv) / np.outer(d, d)) < 1e-11
+
+
 def test_a_joint_fit_by_the_block_inverse_gives_the_dense_svd_s_numbers(monkeypatch):
     """Three swings (68 free parameters: the arrow path): the estimates, Cramer-Rao and corrected
     sigmas are those of the same fit with the dense SVD throughout, to 1e-9 relative, and the block

@@ -376,14 +376,16 @@ def _arrow_inverse(N: np.ndarray, arrow: Arrow) -> np.ndarray | None:
     schur = N[np.ix_(s, s)]
     try:
         for idx in arrow.own:
+            if idx.size == 0:   # a swing whose every free parameter is shared
+                continue
             Di = scipy.linalg.cho_solve(scipy.linalg.cho_factor(N[np.ix_(idx, idx)], lower=True, check_finite=False),
                                         np.eye(idx.size), check_finite=False)
             Wi = Di @ N[np.ix_(idx, s)]
             schur = schur - N[np.ix_(s, idx)] @ Wi
             inv[np.ix_(idx, idx)] = Di
             W[idx] = Wi
-        Sinv = scipy.linalg.cho_solve(scipy.linalg.cho_factor(schur, lower=True, check_finite=False),
-                                      np.eye(s.size), check_finite=False)
+        Sinv = np.zeros((0, 0)) if s.size == 0 else scipy.linalg.cho_solve(
+            scipy.linalg.cho_factor(schur, lower=True, check_finite=False), np.eye(s.size), check_finite=False)
     except np.linalg.LinAlgError:
         return None
     WS = W @ Sinv
