@@ -12,11 +12,21 @@ from pathlib import Path
 
 import pytest
 
-import station.live  # noqa: F401 - registers the station's simulator as the sim:// swing source
+# Under pytest-xdist the workers already share the cores: a worker's parallel kernels on numba's
+# default threads (one per core) oversubscribe them, and their threads' spinning costs ~15 % of the
+# suite's CPU on this project's 2-core machine (two default-model fits at once: 3.97-4.24 s with two
+# kernel threads each, 3.44-3.51 s with one). So each worker runs its kernels on one thread, unless
+# the user says otherwise. The numbers do not depend on it: every parallel kernel computes its
+# members and samples independently (tests/test_runtime.py holds a fit's numbers equal on one
+# and on two kernel threads).
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    os.environ.setdefault("STATION_KERNEL_THREADS", "1")
 
-from station.io.presets import load_preset
-from station.io.presets import preset_truth
-from station.simulation import simulate
+import station.live  # noqa: E402,F401 - registers the station's simulator as the sim:// swing source
+
+from station.io.presets import load_preset  # noqa: E402
+from station.io.presets import preset_truth  # noqa: E402
+from station.simulation import simulate  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 REALDATA_ENV = "STATION_REALDATA"

@@ -41,6 +41,40 @@ def test_kernel_threads_limited_after_numba_loaded_and_a_fresh_compile_still_wor
     assert lines[-1] == "later 2.0", lines
 
 
+THREADS_FIT = r"""
+import json, pickle, sys
+import numba
+from station.estimation import fit
+with open(sys.argv[1], "rb") as f:
+    rig, series = pickle.load(f)
+r = fit(series, rig, model="linear+nonlinear-kinematics+arm-dynamics")
+print(json.dumps([numba.get_num_threads(), {n: [r.params[n].value, r.sigma[n], r.sigma_corrected[n]]
+                                             for n in r.sigma}]))
+"""
+
+
+def test_the_numbers_do_not_depend_on_the_kernel_threads(tmp_path):
+    """The default model's fit (its propagation and outputs kernels run their members and samples in
+    parallel) on one kernel thread and on two: the same estimates and sigmas, float for float (each
+    member and sample is computed alone, whatever thread takes it). The test workers run their
+    kernels on one thread (tests/conftest.py) on this ground."""
+    import json
+    import pickle
+    from station.io.presets import simulate_preset
+    swing = tmp_path / "swing.pkl"
+    swing.write_bytes(pickle.dumps(simulate_preset("beaver", 30.0, seed=2, physics="exact")))
+    out = []
+    for threads in ("1", "2"):
+        env = dict(os.environ, STATION_KERNEL_THREADS=threads)
+        env.pop("NUMBA_NUM_THREADS", None)
+        proc = subprocess.run([sys.executable, "-c", THREADS_FIT, str(swing)], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-600:]
+        out.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    assert [o[0] for o in out] == [1, min(2, os.cpu_count() or 1)]
+    assert out[0][1] == out[1][1]
+
+
 def _station(args, env, cwd):
     return subprocess.run([sys.executable, "-m", "station.cli", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=600)
