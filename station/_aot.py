@@ -8,8 +8,11 @@ therefore also builds the four kernels of the linear model's tangent-linear fit 
 propagation and the outputs with their tangents, eq. (5)'s discretisation, the IMU's direction
 cosines), which are also every model's start values, into one CPython extension module by
 numba's ahead-of-time compiler (numba.pycc, which links numba's runtime into the module: loading
-it imports nothing of numba and takes ~2 ms). The same numba functions, the same signatures the
-JIT compiled, the host's CPU: the numbers are the JIT's (tests/test_aot.py).
+it takes ~2 ms and none of numba's initialisation). The same numba functions, the same signatures
+the JIT compiled, the host's CPU and ISA features: the numbers are the JIT's (tests/test_aot.py).
+A record beside the module holds its SHA-256 (an altered or truncated file is never loaded) and
+each twin's signature: a twin does not check its arguments' dtypes, so `run` passes it only
+arguments of exactly that signature, anything else to the JIT.
 
 The module lives in the kernel cache (station._runtime: a directory keyed by the model sources),
 its name keyed by the numba version, the Python ABI and the host CPU, so a change of any of them
@@ -19,7 +22,7 @@ JIT kernels serve: nothing else depends on it.
 
 An ahead-of-time function holds the GIL while it runs (numba.pycc has no nogil), so a joint
 fit's swing threads (station.estimation.solver.each_swing), which overlap their kernels, take the
-JIT kernels (`kernel`): the ahead-of-time ones serve the process's other threads.
+JIT kernels (`threads`): the ahead-of-time ones serve the process's other threads.
 """
 from __future__ import annotations
 

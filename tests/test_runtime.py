@@ -109,8 +109,8 @@ def test_station_compile_runs_every_step_and_leaves_kernels_in_the_cache(tmp_pat
     assert proc.returncode == 0, proc.stderr[-400:]
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("kernel cache: ")
-    assert [ln.split("]")[0].strip() for ln in lines[1:6]] == ["[1/5", "[2/5", "[3/5", "[4/5", "[5/5"]
-    assert "ahead of time" in lines[5] and "not built" not in lines[5]
+    assert [ln.split("]")[0].strip() for ln in lines[1:7]] == ["[1/6", "[2/6", "[3/6", "[4/6", "[5/6", "[6/6"]
+    assert "ahead of time" in lines[5] and "not built" not in lines[5] and "bytecode" in lines[6]
     assert lines[-1].startswith("kernels compiled and cached in ")
     cache = Path(lines[0].split(": ", 1)[1])
     assert any(cache.rglob("*.nbc"))

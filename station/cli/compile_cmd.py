@@ -6,8 +6,11 @@ cache the first fit of a fresh install pays that compile (about a minute of CPU 
 2-core machine); `station compile` pays it ahead, at install (the README's first command runs it),
 by running every kernel once: a short exact-physics swing with massive arms (the simulator's
 kernels), its fit by the default model with arm dynamics (the complex-step kernels of the extended
-family), by the linear model (the tangent-linear kernels) and a linear-physics simulation.
-A second run finds everything cached and takes a second or two.
+family), by the linear model (the tangent-linear kernels) and a linear-physics simulation. Then it
+builds the linear fit's kernels ahead of time (station._aot: a fresh process's first fit without
+numba's initialisation; a one-line warning where that cannot be built) and writes the station's
+Python bytecode (where Python does not write it itself). A second run finds everything cached and
+takes a few seconds.
 """
 from __future__ import annotations
 
@@ -44,6 +47,25 @@ def _steps():
             ("linear physics (the simulator)", linear_physics)]
 
 
+def _bytecode() -> float:
+    """Write the station's and the drivers' bytecode (__pycache__) beside their sources, where Python
+    itself does not (PYTHONDONTWRITEBYTECODE, a source tree imported for the first time): a new
+    process then imports the station in ~2 s instead of ~3.5 s on this project's 2-core machine.
+    Best effort: a read-only tree keeps its sources only. Returns the seconds it took."""
+    import compileall
+    from pathlib import Path
+
+    t0 = time.perf_counter()
+    root = Path(__file__).resolve().parents[2]
+    for d in (root / "station", root / "drivers"):
+        if d.is_dir():
+            try:
+                compileall.compile_dir(str(d), quiet=2)
+            except OSError:
+                pass
+    return time.perf_counter() - t0
+
+
 @cli.command("compile")
 def compile_cmd() -> None:
     """Compile the kernels into the kernel cache now, so that the first fit starts at once.
@@ -55,13 +77,14 @@ def compile_cmd() -> None:
     total = time.perf_counter()
     cpu = time.process_time()
     steps = _steps()
+    total_steps = len(steps) + 2   # then the ahead-of-time kernels and the bytecode
     for k, (label, step) in enumerate(steps, start=1):
         t0 = time.perf_counter()
-        click.echo(f"  [{k}/{len(steps) + 1}] {label} ...", nl=False)
+        click.echo(f"  [{k}/{total_steps}] {label} ...", nl=False)
         step()
         click.echo(f" {time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
-    click.echo(f"  [{len(steps) + 1}/{len(steps) + 1}] the linear fit's kernels ahead of time (a fresh process's "
+    click.echo(f"  [{len(steps) + 1}/{total_steps}] the linear fit's kernels ahead of time (a fresh process's "
                "first fit) ...", nl=False)
     from .. import _aot
     try:
@@ -71,6 +94,8 @@ def compile_cmd() -> None:
         click.echo(" not built")
         click.echo(f"warning: {exc}: a fresh process's first fit loads the JIT kernels instead (numba's "
                    "initialisation, a few tenths of a second)", err=True)
+    click.echo(f"  [{total_steps}/{total_steps}] the station's Python bytecode ...", nl=False)
+    click.echo(f" {_bytecode():.1f} s")
     took = f"{time.perf_counter() - total:.1f} s ({time.process_time() - cpu:.1f} s of CPU)"
     if cache_is_empty():
         click.echo(f"warning: kernels compiled in {took} but the cache could not keep them (read-only or full "
