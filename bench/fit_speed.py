@@ -10,8 +10,8 @@ fit against its warm ones, the swing read from a file as `station fit` has it: w
 fit's kernels by their ahead-of-time twins (station._aot, built by `station compile`), then by the
 JIT alone (STATION_AOT=0: numba's own initialisation with the first kernel), and by the JIT after
 numba's initialisation on another kernel (as in a process that simulated its swing first; the
-live fit process pays that while the first swing is recorded, station.estimation.load_kernels). The swing follows the physics the model
-describes (the exact physics with the rig file's arms for a model with nonlinear-kinematics, else
+live fit process pays that while the first swing is recorded, station.estimation.load_kernels).
+The swing follows the physics the model describes (the exact physics with the rig file's arms for a model with nonlinear-kinematics, else
 the linear); the baseline always fits the linear model. Goals (issue 9): the station's fit at most
 15 ms median idle and busy, at least 15x the baseline in the same run; a fresh process's first
 fit at most 50 ms over a warm one.

@@ -140,9 +140,10 @@ def build(directory: Path | None = None) -> Path:
     fit first); a module already there that loads is kept. Returns its path; BuildError with the
     reason where it cannot. Written to a temporary name and renamed, with its SHA-256 beside it:
     a build that fails or is interrupted leaves nothing that would be loaded."""
-    directory = Path(directory or _directory() or "")
-    if not str(directory):
+    directory = directory or _directory()
+    if directory is None:
         raise BuildError("no kernel cache directory (NUMBA_CACHE_DIR) to build into")
+    directory = Path(directory)
     path = _path(directory)
     if path.is_file() and _load_from(path) is not None:
         return path

@@ -154,12 +154,13 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
             "from station import _aot\n"
             "print(json.dumps([before, loaded, sigs(), _aot.load() is not None]))\n")
     import json
+    from station import _aot
     for aot in ("0", "1"):
         proc = subprocess.run([sys.executable, "-c", body], cwd=ROOT, capture_output=True, text=True, timeout=600,
                               env=dict(os.environ, STATION_AOT=aot))
         assert proc.returncode == 0, proc.stderr[-600:]
         before, loaded, after, twins = json.loads(proc.stdout.strip().splitlines()[-1])
-        assert twins == (aot == "1") or (aot == "1" and not list(Path(_cache()).glob("station_aot_*")))
+        assert twins == (aot == "1") or (aot == "1" and not _aot._path(_aot._directory()).is_file())
         assert all(n == 0 for n in before.values()), before
         tangent = {"propagate_tangent", "observe_tangent"}
         assert all(n >= 1 for k, n in loaded.items() if not twins or k not in tangent), loaded
@@ -198,9 +199,3 @@ def test_the_fits_array_churn_reuses_heap_pages_after_import():
     assert default > 50 * 4 * 100, default      # the default faults most of every array's pages
     assert tuned < 0.05 * default, (tuned, default)
 
-
-def _cache() -> str:
-    """The kernel cache this process uses (station._runtime)."""
-    import numba
-    import station  # noqa: F401  (sets NUMBA_CACHE_DIR)
-    return str(numba.config.CACHE_DIR or os.environ.get("NUMBA_CACHE_DIR", ""))

@@ -440,14 +440,16 @@ def _dense(dec):
 def _steps(dec, g: np.ndarray):
     """Candidate steps: Gauss-Newton (SVD pseudo-inverse), its half, then Levenberg-Marquardt."""
     if isinstance(dec, BlockInverse):
-        full = dec.inverse @ g
+        full, proj = dec.inverse @ g, None
     else:
         d, U, s, Vt, keep = dec
-        full = (Vt[keep].T @ ((U[:, keep].T @ (g / d)) / s[keep])) / d
+        proj = U[:, keep].T @ (g / d)
+        full = (Vt[keep].T @ (proj / s[keep])) / d
     yield full
     yield 0.5 * full
-    d, U, s, Vt, keep = _dense(dec)   # computed only if the full and half steps both fail
-    proj = U[:, keep].T @ (g / d)
+    if proj is None:   # the block inverse: the dense SVD only now that both steps failed
+        d, U, s, Vt, keep = dec.dense()
+        proj = U[:, keep].T @ (g / d)
     for lam in (1e-6, 1e-4, 1e-2, 1e-1, 1.0, 10.0, 100.0):
         yield (Vt[keep].T @ (proj / (s[keep] + lam * s[0]))) / d
 
