@@ -191,3 +191,61 @@ def test_complex_step_functions_are_numbas_complex_functions(im):
                 assert abs(g - r) <= 1e-15 * abs(r) + 1e-300, (name, z, g, r)
     real = ours(0.7)
     assert all(isinstance(x, float) for x in real) and real == (np.sin(0.7), np.cos(0.7), np.sqrt(0.7))
+
+
+# ------------------------------------------------------------------ the kernels' work arrays and solve
+
+def test_work_arrays_tile_their_buffer_without_overlap():
+    """_work's arrays (views without a reference count, station.model.unmanaged) have the shapes
+    WORK_SHAPES and tile the buffer they carry last: each element belongs to exactly one of them."""
+    wk = exact._work(np.float64)
+    buf = wk[exact.W_BUF]
+    assert buf.size == exact.WORK_SIZE == sum(int(np.prod(s)) for s in exact.WORK_SHAPES)
+    assert len(wk) == exact.W_BUF + 1
+    for k, (a, shape) in enumerate(zip(wk[:exact.W_BUF], exact.WORK_SHAPES)):
+        assert a.shape == shape and a.flags.c_contiguous
+        a[...] = k + 1.0
+    marks = np.concatenate([np.full(int(np.prod(s)), k + 1.0) for k, s in enumerate(exact.WORK_SHAPES)])
+    assert np.array_equal(buf, marks)
+
+
+def test_borrowed_arrays_are_the_same_memory():
+    """borrow gives a view of a C-contiguous array's own memory (writes reach the owner); any other
+    layout is passed on as itself."""
+    import numba
+
+    from station.model.unmanaged import borrow
+
+    @numba.njit
+    def through(a):
+        b = borrow(a)
+        b[0] += 1.0
+        return b.sum()
+
+    a = np.arange(6.0)
+    assert through(a) == 16.0 and a[0] == 1.0
+    strided = np.arange(12.0)[::2]
+    assert through(strided) == 31.0 and strided[0] == 1.0
+    assert through(np.arange(4.0).reshape(2, 2)[0].copy()) == 2.0
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.complex128])
+def test_solve_matches_numpy_and_carries_the_complex_step(dtype):
+    """_solve (pivots on the real part, inverted once) equals numpy's solve on the KKT shape, and in
+    complex-step arithmetic its imaginary part is the derivative -A^-1 dA A^-1 b."""
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        m = rng.normal(size=(6, 6))
+        K = np.zeros((8, 8))
+        K[:6, :6] = m @ m.T + 6 * np.eye(6)
+        K[6:, :6] = rng.normal(size=(2, 6))
+        K[:6, 6:] = K[6:, :6].T
+        b = rng.normal(size=8)
+        dK = rng.normal(size=(8, 8))
+        h = 1e-30
+        A = (K + 1j * h * dK) if dtype is np.complex128 else K.copy()
+        x = exact._solve(A.astype(dtype), b.astype(dtype))
+        ref = np.linalg.solve(K, b)
+        np.testing.assert_allclose(x.real, ref, rtol=1e-12, atol=1e-13)
+        if dtype is np.complex128:
+            np.testing.assert_allclose(x.imag / h, -np.linalg.solve(K, dK @ ref), rtol=1e-10, atol=1e-12)

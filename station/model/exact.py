@@ -42,6 +42,7 @@ import numpy as np
 
 from .equations import _law, to_imu_axes
 from .generated_exact import exact_dependent, exact_kinematics
+from .unmanaged import borrow, view
 
 EXACT_PARAMETERS: tuple[str, ...] = ("R_o", "d", "r", "e", "g", "Ix_m", "Iy_m", "Iz_m", "Ixy_m", "Ixz_m", "Iyz_m",
                                      "mk", "mg", "x_M", "y_M", "z_M")
@@ -81,7 +82,11 @@ def arm_ratios(m: float, R_o: float, arm_mass: float, arm_cg: float | None = Non
 
 @numba.njit(cache=True)
 def _solve(Amat, bvec):
-    """Gaussian elimination with partial pivoting (on the real part): Amat x = bvec, in place."""
+    """Gaussian elimination with partial pivoting (on the real part): Amat x = bvec, in place.
+
+    Each pivot is inverted once and multiplied (a complex division costs ~6 times a product: the
+    complex-step 8 x 8 solve went from ~1.2 to ~0.8 us on 2026-12-22's machine); Amat's diagonal
+    is left holding the pivots' inverses."""
     n = bvec.shape[0]
     for k in range(n):
         piv = k
@@ -98,37 +103,33 @@ def _solve(Amat, bvec):
             tmp = bvec[k]
             bvec[k] = bvec[piv]
             bvec[piv] = tmp
+        inv = 1.0 / Amat[k, k]
+        Amat[k, k] = inv
         for i in range(k + 1, n):
-            f = Amat[i, k] / Amat[k, k]
-            for j in range(k, n):
+            f = Amat[i, k] * inv
+            for j in range(k + 1, n):
                 Amat[i, j] -= f * Amat[k, j]
             bvec[i] -= f * bvec[k]
     for k in range(n - 1, -1, -1):
         acc = bvec[k]
         for j in range(k + 1, n):
             acc -= Amat[k, j] * bvec[j]
-        bvec[k] = acc / Amat[k, k]
+        bvec[k] = acc * Amat[k, k]
     return bvec
 
 
 @numba.njit(cache=True)
 def _point(rho, R, JO, dJO, Jw, dJw, w, J, dJ):
-    """J (3,6) and dJ (3) of the body point rho (3, F_B from O): v = J x', a = J x'' + dJ, in F_I.
+    """J (3,6) and dJ (3) of the body point rho (3, F_B from O): v = J x', a = J x'' + dJ, in F_I
+    (`_point_jacobian` and `_point_bias`)."""
+    _point_jacobian(rho, R, JO, Jw, J)
+    _point_bias(rho, R, dJO, dJw, w, dJ)
 
-    R [rho x] Jw and R (dJw x rho + w x (w x rho)), in scalars (no work arrays: this runs seven
-    times a step)."""
-    wr0 = w[1] * rho[2] - w[2] * rho[1]
-    wr1 = w[2] * rho[0] - w[0] * rho[2]
-    wr2 = w[0] * rho[1] - w[1] * rho[0]
-    t0 = dJw[1] * rho[2] - dJw[2] * rho[1] + w[1] * wr2 - w[2] * wr1
-    t1 = dJw[2] * rho[0] - dJw[0] * rho[2] + w[2] * wr0 - w[0] * wr2
-    t2 = dJw[0] * rho[1] - dJw[1] * rho[0] + w[0] * wr1 - w[1] * wr0
-    for i in range(3):
-        acc = dJO[i]
-        acc += R[i, 0] * t0
-        acc += R[i, 1] * t1
-        acc += R[i, 2] * t2
-        dJ[i] = acc
+
+@numba.njit(cache=True)
+def _point_jacobian(rho, R, JO, Jw, J):
+    """J (3,6) = JO - R [rho x] Jw of the body point rho (3, F_B from O), in scalars (no work arrays:
+    this runs five times a step). Independent of the rates x'."""
     for k in range(6):
         c0 = rho[1] * Jw[2, k] - rho[2] * Jw[1, k]
         c1 = rho[2] * Jw[0, k] - rho[0] * Jw[2, k]
@@ -141,10 +142,38 @@ def _point(rho, R, JO, dJO, Jw, dJw, w, J, dJ):
             J[i, k] = acc
 
 
+@numba.njit(cache=True)
+def _point_bias(rho, R, dJO, dJw, w, dJ):
+    """dJ (3) = dJO + R (dJw x rho + w x (w x rho)) of the body point rho (3, F_B from O), in scalars."""
+    wr0 = w[1] * rho[2] - w[2] * rho[1]
+    wr1 = w[2] * rho[0] - w[0] * rho[2]
+    wr2 = w[0] * rho[1] - w[1] * rho[0]
+    t0 = dJw[1] * rho[2] - dJw[2] * rho[1] + w[1] * wr2 - w[2] * wr1
+    t1 = dJw[2] * rho[0] - dJw[0] * rho[2] + w[2] * wr0 - w[0] * wr2
+    t2 = dJw[0] * rho[1] - dJw[1] * rho[0] + w[0] * wr1 - w[1] * wr0
+    for i in range(3):
+        acc = dJO[i]
+        acc += R[i, 0] * t0
+        acc += R[i, 1] * t1
+        acc += R[i, 2] * t2
+        dJ[i] = acc
+
+
 # The work arrays (`_work`): what state_kinematics fills, then scratch of _dynamics, imu_at and the
 # callers in station.model.forcing. Indices into the tuple:
 W_X, W_XD, W_XDD, W_R, W_JW, W_DJW, W_W, W_JG, W_DJG, W_JP, W_DJP, W_JQ, W_DJQ, W_PP, W_QP = range(15)
 W_O, W_JO, W_DJO, W_K, W_RHS, W_I, W_V, W_A2, W_B2, W_JI, W_KP, W_V4, W_J24 = range(15, 28)
+
+
+WORK_SHAPES = ((6,), (6,), (6,), (3, 3), (3, 6), (3,), (3,), (3, 6), (3,), (3, 6), (3,), (3, 6), (3,), (3,), (3,),
+               (3,), (3, 6), (3,), (8, 8), (8,), (3, 3), (8, 3), (2, 2), (2,), (3, 6), (2,), (2, 4), (2, 4))
+"""The shapes of `_work`'s arrays, in W_* order."""
+
+WORK_SIZE = sum(int(np.prod(s)) for s in WORK_SHAPES)
+"""The number of elements of `_work`'s buffer."""
+
+W_BUF = len(WORK_SHAPES)
+"""Index of the buffer itself in `_work`'s tuple (it holds the memory of the arrays before it)."""
 
 
 @numba.njit(cache=True)
@@ -153,16 +182,71 @@ def _work(dt):
     once per trajectory and reused at every step (numba puts every array on the heap, and the ~50
     small arrays a step allocated cost more than their arithmetic). The first 15 are what
     state_kinematics fills (x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, P', Q'); then O, JO,
-    dJO of the body origin, and scratch (W_* above)."""
-    return (np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty(6, dtype=dt), np.empty((3, 3), dtype=dt),
-            np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
-            np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt),
-            np.empty(3, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt),
-            np.empty(3, dtype=dt), np.empty((3, 6), dtype=dt), np.empty(3, dtype=dt),       # O, JO, dJO
-            np.empty((8, 8), dtype=dt), np.empty(8, dtype=dt), np.empty((3, 3), dtype=dt),  # K, rhs, I
-            np.empty((8, 3), dtype=dt),                                                     # 3-vectors
-            np.empty((2, 2), dtype=dt), np.empty(2, dtype=dt), np.empty((3, 6), dtype=dt),  # A2, b2, JI
-            np.empty(2, dtype=dt), np.empty((2, 4), dtype=dt), np.empty((2, 4), dtype=dt))  # kp, 4-vectors, jac_o
+    dJO of the body origin, and scratch (W_* above; shapes WORK_SHAPES).
+
+    The arrays are views of one buffer without a reference count (station.model.unmanaged), the
+    buffer last in the tuple (W_BUF): a function that owns the tuple passes it on and reads its
+    arrays through it, never keeping one past the tuple's last use."""
+    buf = np.empty(WORK_SIZE, dtype=dt)
+    o = 0
+    x = view(buf, o, (6,))
+    o += 6
+    xd = view(buf, o, (6,))
+    o += 6
+    xdd = view(buf, o, (6,))
+    o += 6
+    R = view(buf, o, (3, 3))
+    o += 9
+    Jw = view(buf, o, (3, 6))
+    o += 18
+    dJw = view(buf, o, (3,))
+    o += 3
+    w = view(buf, o, (3,))
+    o += 3
+    JG = view(buf, o, (3, 6))
+    o += 18
+    dJG = view(buf, o, (3,))
+    o += 3
+    JP = view(buf, o, (3, 6))
+    o += 18
+    dJP = view(buf, o, (3,))
+    o += 3
+    JQ = view(buf, o, (3, 6))
+    o += 18
+    dJQ = view(buf, o, (3,))
+    o += 3
+    Pp = view(buf, o, (3,))
+    o += 3
+    Qp = view(buf, o, (3,))
+    o += 3
+    O = view(buf, o, (3,))
+    o += 3
+    JO = view(buf, o, (3, 6))
+    o += 18
+    dJO = view(buf, o, (3,))
+    o += 3
+    K = view(buf, o, (8, 8))
+    o += 64
+    rhs = view(buf, o, (8,))
+    o += 8
+    I = view(buf, o, (3, 3))
+    o += 9
+    V = view(buf, o, (8, 3))
+    o += 24
+    A2 = view(buf, o, (2, 2))
+    o += 4
+    b2 = view(buf, o, (2,))
+    o += 2
+    JI = view(buf, o, (3, 6))
+    o += 18
+    kp = view(buf, o, (2,))
+    o += 2
+    V4 = view(buf, o, (2, 4))
+    o += 8
+    J24 = view(buf, o, (2, 4))
+    o += 8
+    return (x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp, O, JO, dJO, K, rhs, I, V, A2, b2, JI,
+            kp, V4, J24, buf)
 
 
 @numba.njit(cache=True)
@@ -170,6 +254,8 @@ def state_kinematics(s, p, wk):
     """Fill wk's x, xd (6) from the state s (8) (R, phi exact; R', phi' from A x' = 0), and the
     rotation, rates and the points G, P', Q' there: Jacobians and bias accelerations in F_I,
     positions of P', Q', and the body origin's O, JO, dJO (wk: `_work`)."""
+    s = borrow(s)
+    p = borrow(p)
     x, xd, R, Jw, dJw, w = wk[W_X], wk[W_XD], wk[W_R], wk[W_JW], wk[W_DJW], wk[W_W]
     JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = wk[W_JG], wk[W_DJG], wk[W_JP], wk[W_DJP], wk[W_JQ], wk[W_DJQ], wk[W_PP], wk[W_QP]
     O, JO, dJO = wk[W_O], wk[W_JO], wk[W_DJO]
@@ -187,45 +273,51 @@ def state_kinematics(s, p, wk):
     xd[5] = 0.0
     rho = wk[W_V][0]
     arm = wk[W_V][1]
-    for rep in range(2):
-        # pass 0: the Jacobians (independent of xd) give A; solve A x' = 0 for R', phi'; pass 1: biases
-        exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
+    # at R' = phi' = 0 first: the rotation, positions and Jacobians (independent of x') give the
+    # constraints' A; A x' = 0 then gives R', phi', and a second call the bias accelerations at the
+    # full x' (its O, JO, R, Jw are the first's again, number for number)
+    exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
+    rho[0] = 0.0
+    rho[1] = -p[1]
+    rho[2] = 0.0
+    _point_jacobian(rho, R, JO, Jw, JP)
+    rho[1] = p[1]
+    _point_jacobian(rho, R, JO, Jw, JQ)
+    for i in range(3):
+        Pp[i] = O[i] - p[1] * R[i, 1]
+        Qp[i] = O[i] + p[1] * R[i, 1]
+    A2 = wk[W_A2]
+    rhs = wk[W_B2]
+    rhs[0] = 0.0
+    rhs[1] = 0.0
+    for n in range(2):
+        J = JP if n == 0 else JQ
         for i in range(3):
-            w[i] = 0.0
-            for k in range(6):
-                w[i] += Jw[i, k] * xd[k]
-        rho[0] = 0.0
-        rho[1] = -p[1]
-        rho[2] = 0.0
-        _point(rho, R, JO, dJO, Jw, dJw, w, JP, dJP)
-        rho[1] = p[1]
-        _point(rho, R, JO, dJO, Jw, dJw, w, JQ, dJQ)
-        for i in range(3):
-            Pp[i] = O[i] - p[1] * R[i, 1]
-            Qp[i] = O[i] + p[1] * R[i, 1]
-        if rep == 0:
-            A2 = wk[W_A2]
-            rhs = wk[W_B2]
-            rhs[0] = 0.0
-            rhs[1] = 0.0
-            for n in range(2):
-                J = JP if n == 0 else JQ
-                for i in range(3):
-                    arm[i] = (Pp[i] if n == 0 else Qp[i])
-                arm[1] += p[1] if n == 0 else -p[1]      # minus the upper hinge (0, -d, 0) or (0, d, 0)
-                for col, k in ((0, 0), (1, 5)):
-                    acc = arm[0] * J[0, k]
-                    for i in range(1, 3):
-                        acc += arm[i] * J[i, k]
-                    A2[n, col] = acc
-                for k in range(1, 5):
-                    acc = arm[0] * J[0, k]
-                    for i in range(1, 3):
-                        acc += arm[i] * J[i, k]
-                    rhs[n] -= acc * xd[k]
-            _solve(A2, rhs)
-            xd[0] = rhs[0]
-            xd[5] = rhs[1]
+            arm[i] = (Pp[i] if n == 0 else Qp[i])
+        arm[1] += p[1] if n == 0 else -p[1]      # minus the upper hinge (0, -d, 0) or (0, d, 0)
+        for col in range(2):
+            k = 0 if col == 0 else 5
+            acc = arm[0] * J[0, k]
+            for i in range(1, 3):
+                acc += arm[i] * J[i, k]
+            A2[n, col] = acc
+        for k in range(1, 5):
+            acc = arm[0] * J[0, k]
+            for i in range(1, 3):
+                acc += arm[i] * J[i, k]
+            rhs[n] -= acc * xd[k]
+    _solve(A2, rhs)
+    xd[0] = rhs[0]
+    xd[5] = rhs[1]
+    exact_kinematics(x, xd, kp, O, JO, dJO, R, Jw, dJw)
+    for i in range(3):
+        w[i] = 0.0
+        for k in range(6):
+            w[i] += Jw[i, k] * xd[k]
+    rho[1] = -p[1]
+    _point_bias(rho, R, dJO, dJw, w, dJP)
+    rho[1] = p[1]
+    _point_bias(rho, R, dJO, dJw, w, dJQ)
     rho[0] = 0.0
     rho[1] = p[3]
     rho[2] = p[2]
@@ -235,6 +327,9 @@ def state_kinematics(s, p, wk):
 @numba.njit(cache=True)
 def _dynamics(s, p, fc, wk):
     """The exact accelerations wk's xdd (6) at the state s (8), from the kinematics (state_kinematics)."""
+    s = borrow(s)
+    p = borrow(p)
+    fc = borrow(fc)
     state_kinematics(s, p, wk)
     xd, xdd, R, Jw, dJw, w = wk[W_XD], wk[W_XDD], wk[W_R], wk[W_JW], wk[W_DJW], wk[W_W]
     JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp = wk[W_JG], wk[W_DJG], wk[W_JP], wk[W_DJP], wk[W_JQ], wk[W_DJQ], wk[W_PP], wk[W_QP]
@@ -352,11 +447,10 @@ def rhs(s, p, fc):
     """ds/dt (8) of the state s (8): [q', q''] with the exact q''."""
     wk = _work(s.dtype)
     _dynamics(s, p, fc, wk)
-    xdd = wk[W_XDD]
     out = np.empty(8, dtype=s.dtype)
     for k in range(4):
         out[k] = s[4 + k]
-        out[4 + k] = xdd[1 + k]
+        out[4 + k] = wk[W_XDD][1 + k]   # through wk: its arrays live as long as it (station.model.unmanaged)
     return out
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from .equations import damping, observe_sample
 from .exact import (N_FORCING, TAU_EPS, W_A2, W_B2, W_DJP, W_DJQ, W_J24, W_JP, W_JQ, W_PP, W_QP, W_V, W_V4,
                     W_XD, W_XDD, _dynamics, _solve, _work, imu_at, state_kinematics)
+from .unmanaged import borrow
 
 # layout of the per-member coefficient vector g (constants travel in it, not as compiled globals:
 # numba's cache would keep another module's old value)
@@ -183,6 +184,11 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
     n_s = xs.shape[1]
     dt = xs.dtype
     y = np.empty((nb, n_s, 6), dtype=dt)
+    # the threads read and write these through views without a reference count (station.model.unmanaged)
+    xs_, ns_, member_, A_, Minv_, jac_, dc_ = borrow(xs), borrow(ns), borrow(member), borrow(A), borrow(Minv), \
+        borrow(jac), borrow(dc)
+    pos_, R_l_, c_mb_, bias_, R_o_, g_ = borrow(pos), borrow(R_l), borrow(c_mb), borrow(bias), borrow(R_o), borrow(g)
+    order_, starts_, y_ = borrow(order), borrow(starts), borrow(y)
     known = ns.shape[0] > 0
     n_groups = starts.shape[0] - 1
     # each trajectory's samples in OBSERVE_PARTS parts, the parts of every trajectory in turn: the
@@ -201,36 +207,36 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
         wk = _work(dt)
         for n in range(n0, min(n0 + part, n_s)):
             have = -1   # the member whose kinematics wk holds at this sample
-            for j in range(starts[gi], starts[gi + 1]):
-                b = order[j]
-                x = xs[member[b], n]
+            for j in range(starts_[gi], starts_[gi + 1]):
+                b = order_[j]
+                x = xs_[member_[b], n]
                 if known:
                     for k in range(4):
-                        w[k] = ns[member[b], n, k]
+                        w[k] = ns_[member_[b], n, k]
                 else:
-                    damping(x, jac[b], dc[b], w)
-                    general(x, jac[b], dc[b], g[b], w, wk)   # overwrites wk's kinematics
+                    damping(x, jac_[b], dc_[b], w)
+                    general(x, jac_[b], dc_[b], g_[b], w, wk)   # overwrites wk's kinematics
                     have = -1
-                observe_sample(x, w, A[b], Minv[b], pos[b], R_l[b], c_mb[b], bias[b], R_o[b], grav, qdd, ob, fb,
-                               y[b, n])
-                kappa = g[b, G_KAPPA]
+                observe_sample(x, w, A_[b], Minv_[b], pos_[b], R_l_[b], c_mb_[b], bias_[b], R_o_[b], grav, qdd, ob, fb,
+                               y_[b, n])
+                kappa = g_[b, G_KAPPA]
                 if kappa != 0:
                     same = have >= 0
                     if same:
                         for k in range(4):
-                            if g[b, G_P + k] != g[have, G_P + k] or qdd[k] != q0[k]:
+                            if g_[b, G_P + k] != g_[have, G_P + k] or qdd[k] != q0[k]:
                                 same = False
                     if same:
-                        imu_at(g[b, G_P:G_FC], wk, c_mb[b], bias[b], ye)
+                        imu_at(g_[b, G_P:G_FC], wk, c_mb_[b], bias_[b], ye)
                     else:
-                        _exact_output(x, qdd, g[b], c_mb[b], bias[b], ye, wk)
+                        _exact_output(x, qdd, g_[b], c_mb_[b], bias_[b], ye, wk)
                         if known:
                             have = b
                             for k in range(4):
                                 q0[k] = qdd[k]
                     # y_exact - y_lin,R_o: the lateral term of eq. (6) with R_o in place of R_l
-                    dl = (R_o[b] - R_l[b]) * qdd[1]
+                    dl = (R_o_[b] - R_l_[b]) * qdd[1]
                     for i in range(3):
-                        y[b, n, i] += kappa * (ye[i] - y[b, n, i])
-                        y[b, n, 3 + i] += kappa * (ye[3 + i] - y[b, n, 3 + i] + c_mb[b, i, 1] * dl)
+                        y_[b, n, i] += kappa * (ye[i] - y_[b, n, i])
+                        y_[b, n, 3 + i] += kappa * (ye[3 + i] - y_[b, n, 3 + i] + c_mb_[b, i, 1] * dl)
     return y

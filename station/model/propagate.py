@@ -36,6 +36,7 @@ from .._aot import run as _run
 from .equations import damping
 from .exact import _work
 from .forcing import general_with, remainder
+from .unmanaged import borrow
 
 
 @dataclass(frozen=True)
@@ -129,6 +130,11 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_no
     """
     more = gx.shape[1] > 0
     nb = cx.shape[0]
+    # the threads read and write these through views without a reference count (shared counters
+    # cost an atomic cache line between the cores at every view: station.model.unmanaged)
+    phi_, gam1_, gam2_, gam3_ = borrow(phi), borrow(gam1), borrow(gam2), borrow(gam3)
+    jac_, dc_, gx_, cx_, cwm_, crem_ = borrow(jac), borrow(dc), borrow(gx), borrow(cx), borrow(cwm), borrow(crem)
+    xs_, ws_ = borrow(xs), borrow(ws)
     for b in numba.prange(nb):
         x = np.empty(8, dtype=np.complex128)
         xp = np.empty(8, dtype=np.complex128)
@@ -139,23 +145,23 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_no
         rem = np.zeros(4, dtype=np.complex128)
         wk = _work(np.complex128)
         for i in range(8):
-            x[i] = cx[b, i]
+            x[i] = cx_[b, i]
         if first:
             if more:
-                remainder(x, jac[b], dc[b], gx[b], rem, wk)
+                remainder(x, jac_[b], dc_[b], gx_[b], rem, wk)
         else:
             for k in range(4):
-                wm[k] = cwm[b, k]
-                rem[k] = crem[b, k]
+                wm[k] = cwm_[b, k]
+                rem[k] = crem_[b, k]
         for n in range(n_nodes):
             start = first and n == 0
-            damping(x, jac[b], dc[b], w)
+            damping(x, jac_[b], dc_[b], w)
             if more:
-                general_with(x, gx[b], rem, w)
+                general_with(x, gx_[b], rem, w)
             for i in range(8):
-                xs[b, n, i] = x[i]
+                xs_[b, n, i] = x[i]
             for k in range(4):
-                ws[b, n, k] = w[k]
+                ws_[b, n, k] = w[k]
             if last and n == n_nodes - 1:
                 break
             if start:
@@ -164,27 +170,27 @@ def _propagate3(phi, gam1, gam2, gam3, jac, dc, cx, cwm, crem, first, last, n_no
             for i in range(8):
                 acc = 0j
                 for j in range(8):
-                    acc += phi[b, i, j] * x[j]
+                    acc += phi_[b, i, j] * x[j]
                 for k in range(4):
-                    acc += gam1[b, i, k] * w[k]
+                    acc += gam1_[b, i, k] * w[k]
                 base[i] = acc
             # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
             for k in range(4):
                 wp[k] = 2.0 * w[k] - wm[k]
-            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, start, xp)   # predictor
-            damping(xp, jac[b], dc[b], wp)
+            _etd3_close(base, gam2_[b], gam3_[b], wm, w, wp, start, xp)   # predictor
+            damping(xp, jac_[b], dc_[b], wp)
             if more:
-                remainder(xp, jac[b], dc[b], gx[b], rem, wk)
-                general_with(xp, gx[b], rem, wp)
-            _etd3_close(base, gam2[b], gam3[b], wm, w, wp, start, x)    # corrector
+                remainder(xp, jac_[b], dc_[b], gx_[b], rem, wk)
+                general_with(xp, gx_[b], rem, wp)
+            _etd3_close(base, gam2_[b], gam3_[b], wm, w, wp, start, x)    # corrector
             for k in range(4):
                 wm[k] = w[k]
         if not last:
             for i in range(8):
-                cx[b, i] = x[i]
+                cx_[b, i] = x[i]
             for k in range(4):
-                cwm[b, k] = wm[k]
-                crem[b, k] = rem[k]
+                cwm_[b, k] = wm[k]
+                crem_[b, k] = rem[k]
     return xs, ws
 
 
