@@ -1,0 +1,133 @@
+"""Benchmark: the default model's compiled exact kernels, evaluation by evaluation.
+
+Prints, beside the machine, the BLAS and kernel threads and the load average:
+- one evaluation of the exact dynamics (station.model.exact._dynamics: the arm constraints'
+  dependent coordinates, the kinematics, the 8 x 8 KKT solve) in real and in complex-step
+  arithmetic, the minimum and median over --rounds rounds of 20,000 evaluations;
+- one pass of the default model's propagation (station.model.propagate._propagate3, the exact
+  remainder once a member a step) and of its outputs (station.model.forcing.observe_general), with
+  the arguments a fit of the 30 s Beaver swing gives them, on one kernel thread and on all of them:
+  the per-member-step cost and what the threads gain.
+
+These are the figures of docs/estimation.md ("The exact kernels"). No goal of its own: the fit's
+goals are bench/fit_speed.py's.
+
+    python bench/exact_kernels.py [--rounds N]
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import platform
+import statistics
+import time
+
+import numba
+import numpy as np
+
+from station.estimation import fit
+from station.io.presets import model_physics, simulate_preset
+from station.model import exact, forcing, propagate
+
+MODEL = "linear+nonlinear-kinematics+arm-dynamics"
+
+# a state of a large swing and the Beaver's exact parameters (station.model.exact.EXACT_PARAMETERS)
+STATE = np.array([0.05, 0.03, 0.02, 0.04, 0.1, 0.05, 0.08, 0.02])
+PARAMS = np.array([2.5, 1.0, 0.4, 0.025, 9.80665, 1.8, 3.3, 5.1, 0.01, 0.15, 0.012, 0.004, 0.005, 0.95, 0.25, 0.3])
+
+
+@numba.njit
+def _evaluations(s, p, fc, n):
+    wk = exact._work(s.dtype)
+    acc = 0.0
+    for _ in range(n):
+        exact._dynamics(s, p, fc, wk)
+        acc += wk[exact.W_XDD][1].real
+    return acc
+
+
+def per_evaluation(dtype, rounds: int, n: int = 20_000) -> tuple[float, float]:
+    """(min, median) seconds of one exact dynamics evaluation in `dtype`."""
+    s = STATE.astype(dtype) + (1e-25j if dtype is complex else 0)
+    p = PARAMS.astype(dtype)
+    fc = exact.forcing_vector(np.full(8, 0.01), 0.001).astype(dtype)
+    _evaluations(s, p, fc, 10)
+    times = []
+    for _ in range(rounds):
+        t = time.perf_counter()
+        _evaluations(s, p, fc, n)
+        times.append((time.perf_counter() - t) / n)
+    return min(times), statistics.median(times)
+
+
+def captured_arguments() -> dict:
+    """The arguments of the first propagation and outputs pass of a default-model fit of the 30 s
+    Beaver swing (copies, so that each timed call starts from the same inputs)."""
+    rig, series = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(MODEL))
+    cap: dict = {}
+    originals = propagate._propagate3, forcing.observe_general
+
+    def spy(key, fn):
+        def call(*a):
+            cap.setdefault(key, [x.copy() if isinstance(x, np.ndarray) else x for x in a])
+            return fn(*a)
+        return call
+
+    propagate._propagate3 = spy("propagation", originals[0])
+    forcing.observe_general = spy("outputs", originals[1])
+    try:
+        fit(series, rig, model=MODEL)
+    finally:
+        propagate._propagate3, forcing.observe_general = originals
+    return cap
+
+
+def per_pass(fn, args, threads: int, rounds: int) -> float:
+    """The minimum seconds of one call of fn on `threads` kernel threads."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        times = []
+        for _ in range(rounds):
+            a = copy.deepcopy(args)
+            t = time.perf_counter()
+            fn(*a)
+            times.append(time.perf_counter() - t)
+        return min(times)
+    finally:
+        numba.set_num_threads(before)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=15)
+    args = ap.parse_args()
+    from threadpoolctl import threadpool_info
+    cap = captured_arguments()   # also compiles / loads every kernel
+    blas = sorted({i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"})
+    threads = numba.get_num_threads()
+    print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
+          f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}; BLAS threads {blas}, "
+          f"kernel threads {threads}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
+          f"load average {os.getloadavg()[0]:.2f}")
+    for name, dtype in (("real", float), ("complex step", complex)):
+        lo, med = per_evaluation(dtype, args.rounds)
+        print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
+    prop = cap["propagation"]
+    members, nodes = prop[6].shape[0], prop[11]
+    outs = cap["outputs"]
+    for label, fn, a in (("propagation", propagate._propagate3, prop), ("outputs", forcing.observe_general, outs)):
+        one = per_pass(fn, a, 1, max(3, args.rounds // 3))
+        line = f"  {label} pass ({members} trajectories, {nodes} nodes): 1 thread {one * 1e3:.1f} ms"
+        if label == "propagation":
+            line += f" ({one / (members * nodes) * 1e6:.2f} us a member-step)"
+        if threads > 1:
+            many = per_pass(fn, a, threads, max(3, args.rounds // 3))
+            line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
+        print(line)
+    print(f"  load average {os.getloadavg()[0]:.2f} at the end")
+
+
+if __name__ == "__main__":
+    main()
