@@ -175,6 +175,15 @@ WORK_SIZE = sum(int(np.prod(s)) for s in WORK_SHAPES)
 W_BUF = len(WORK_SHAPES)
 """Index of the buffer itself in `_work`'s tuple (it holds the memory of the arrays before it)."""
 
+WORK_OFFSETS = tuple(int(o) for o in np.cumsum([0] + [int(np.prod(s)) for s in WORK_SHAPES])[:-1])
+"""Where each of `_work`'s arrays starts in its buffer [elements]."""
+
+
+@numba.njit(cache=True, inline="always")
+def _at(buf, k):
+    """`_work`'s array k (W_*) in its buffer buf."""
+    return view(buf, WORK_OFFSETS[k], WORK_SHAPES[k])
+
 
 @numba.njit(cache=True)
 def _work(dt):
@@ -188,65 +197,11 @@ def _work(dt):
     buffer last in the tuple (W_BUF): a function that owns the tuple passes it on and reads its
     arrays through it, never keeping one past the tuple's last use."""
     buf = np.empty(WORK_SIZE, dtype=dt)
-    o = 0
-    x = view(buf, o, (6,))
-    o += 6
-    xd = view(buf, o, (6,))
-    o += 6
-    xdd = view(buf, o, (6,))
-    o += 6
-    R = view(buf, o, (3, 3))
-    o += 9
-    Jw = view(buf, o, (3, 6))
-    o += 18
-    dJw = view(buf, o, (3,))
-    o += 3
-    w = view(buf, o, (3,))
-    o += 3
-    JG = view(buf, o, (3, 6))
-    o += 18
-    dJG = view(buf, o, (3,))
-    o += 3
-    JP = view(buf, o, (3, 6))
-    o += 18
-    dJP = view(buf, o, (3,))
-    o += 3
-    JQ = view(buf, o, (3, 6))
-    o += 18
-    dJQ = view(buf, o, (3,))
-    o += 3
-    Pp = view(buf, o, (3,))
-    o += 3
-    Qp = view(buf, o, (3,))
-    o += 3
-    O = view(buf, o, (3,))
-    o += 3
-    JO = view(buf, o, (3, 6))
-    o += 18
-    dJO = view(buf, o, (3,))
-    o += 3
-    K = view(buf, o, (8, 8))
-    o += 64
-    rhs = view(buf, o, (8,))
-    o += 8
-    I = view(buf, o, (3, 3))
-    o += 9
-    V = view(buf, o, (8, 3))
-    o += 24
-    A2 = view(buf, o, (2, 2))
-    o += 4
-    b2 = view(buf, o, (2,))
-    o += 2
-    JI = view(buf, o, (3, 6))
-    o += 18
-    kp = view(buf, o, (2,))
-    o += 2
-    V4 = view(buf, o, (2, 4))
-    o += 8
-    J24 = view(buf, o, (2, 4))
-    o += 8
-    return (x, xd, xdd, R, Jw, dJw, w, JG, dJG, JP, dJP, JQ, dJQ, Pp, Qp, O, JO, dJO, K, rhs, I, V, A2, b2, JI,
-            kp, V4, J24, buf)
+    return (_at(buf, W_X), _at(buf, W_XD), _at(buf, W_XDD), _at(buf, W_R), _at(buf, W_JW), _at(buf, W_DJW),
+            _at(buf, W_W), _at(buf, W_JG), _at(buf, W_DJG), _at(buf, W_JP), _at(buf, W_DJP), _at(buf, W_JQ),
+            _at(buf, W_DJQ), _at(buf, W_PP), _at(buf, W_QP), _at(buf, W_O), _at(buf, W_JO), _at(buf, W_DJO),
+            _at(buf, W_K), _at(buf, W_RHS), _at(buf, W_I), _at(buf, W_V), _at(buf, W_A2), _at(buf, W_B2),
+            _at(buf, W_JI), _at(buf, W_KP), _at(buf, W_V4), _at(buf, W_J24), buf)
 
 
 @numba.njit(cache=True)
