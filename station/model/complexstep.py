@@ -1,4 +1,4 @@
-"""sin, cos and sqrt for the compiled kernels, to first order in a complex step's imaginary part.
+"""sin, cos, sqrt, asin and atan for the compiled kernels, to first order in a complex step's imaginary part.
 
 Complex-step derivatives (station.model.contract) carry an imaginary part of ~1e-30 of the real
 one. There, f(a + ib) = f(a) + i b f'(a) + O(b^2) holds to the last bit: numba's complex sin is
@@ -8,7 +8,12 @@ exact kinematics (station.model.generated_exact) make 32 such calls a state: two
 of 10 and the dependent coordinates' 12; the default model's 30 s fit went from 287 to 266 ms in
 bench/fit_speed.py, bit for bit. Larger imaginary parts take that formula in full (sin, cos) or
 numba's complex function (sqrt, also off the positive real axis), so these are right for any
-argument. Real arguments go to numpy's real functions: one text serves both number types.
+argument. asin and atan (the dependent coordinate phi, twice a state) take their first-order
+forms, asin(a) + i b / sqrt(1 - a^2) and atan(a) + i b / (1 + a^2), where the neglected second
+order is below the last bit (|b| < 1e-8 (1 - |a|) and |b| < 1e-8), at one real transcendental
+each instead of numba's complex logarithms and roots; they are within a unit or two in the last
+place of numba's complex functions, not bit for bit. Real arguments go to numpy's real
+functions: one text serves both number types.
 """
 from __future__ import annotations
 
@@ -37,6 +42,16 @@ def ccos(z):
 def csqrt(z):
     """sqrt(z) (see the module docstring)."""
     return np.sqrt(z)
+
+
+def casin(z):
+    """asin(z) (see the module docstring)."""
+    return np.arcsin(z)
+
+
+def catan(z):
+    """atan(z) (see the module docstring)."""
+    return np.arctan(z)
 
 
 @numba.njit(cache=True)
@@ -81,3 +96,27 @@ def _csqrt(z):
             return np.sqrt(z)
         return impl
     return lambda z: np.sqrt(z)
+
+
+@overload(casin)
+def _casin(z):
+    if isinstance(z, types.Complex):
+        def impl(z):
+            a, b = z.real, z.imag
+            if abs(a) < 1.0 and abs(b) < SMALL_IMAG * (1.0 - abs(a)):
+                return complex(np.arcsin(a), b / np.sqrt((1.0 - a) * (1.0 + a)))
+            return np.arcsin(z)
+        return impl
+    return lambda z: np.arcsin(z)
+
+
+@overload(catan)
+def _catan(z):
+    if isinstance(z, types.Complex):
+        def impl(z):
+            a, b = z.real, z.imag
+            if abs(b) < SMALL_IMAG:
+                return complex(np.arctan(a), b / (1.0 + a * a))
+            return np.arctan(z)
+        return impl
+    return lambda z: np.arctan(z)

@@ -15,7 +15,7 @@ Scalar = float | complex | np.ndarray
 """Arguments may be complex (the estimator takes complex-step derivatives through these), and
 arrays (B,) of a batch: the results are then (B, rows, cols)."""
 
-SOURCE_HASH = "a6a9c58570246d9ddc74f52fc8565804c5b28cab1cfd5460684e7ef8f76d7f68"
+SOURCE_HASH = "70e52bbb5f761ffeab81577a05e566ff86689ec54b5f812c687aa87acb223f62"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'
