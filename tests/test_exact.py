@@ -194,35 +194,38 @@ def test_complex_step_functions_are_numbas_complex_functions(im):
 
 
 @pytest.mark.parametrize("im", [0.0, 1e-30, 1e-12, 1e-9, 1e-6, 0.3])
-def test_complex_step_asin_atan_are_the_derivative(im):
-    """station.model.complexstep's asin and atan (the dependent coordinate phi): for a complex
-    step's tiny imaginary part the first-order form, whose imaginary part is the derivative to the
-    last bits, within 2 units in the last place of numba's complex functions; for larger ones and
-    outside asin's real domain numba's own; real arguments stay real."""
+def test_complex_step_tanh_asin_atan_are_the_derivative(im):
+    """station.model.complexstep's tanh (the hinges' friction), asin and atan (the dependent
+    coordinate phi): for a complex step's tiny imaginary part the first-order form, whose real part
+    is the real function's and whose imaginary part is the derivative to the last bits (numba's
+    complex tanh loses digits there); for larger ones and outside asin's real domain numba's own;
+    real arguments stay real."""
     import numba
-    from station.model.complexstep import casin, catan
+    from station.model.complexstep import casin, catan, ctanh
 
     @numba.njit
     def ours(z):
-        return casin(z), catan(z)
+        return ctanh(z), casin(z), catan(z)
 
     @numba.njit
     def numbas(z):
-        return np.arcsin(z), np.arctan(z)
+        return np.tanh(z), np.arcsin(z), np.arctan(z)
 
-    for re in (-0.999, -0.3, 1e-9, 0.7, 0.9999999, 1.5, -4.0):
+    for re in (-0.999, -0.3, 1e-9, 0.7, 0.9999999, 1.5, -4.0, 30.0):
         z = complex(re, im)
         got, ref = ours(z), numbas(z)
         a = np.longdouble(re)   # the derivatives in extended precision (x86: 64-bit mantissa)
-        derivative = (1 / np.sqrt((1 - a) * (1 + a)) if abs(re) < 1 else np.nan, 1 / (1 + a * a))
-        for name, g, r, d in zip(("asin", "atan"), got, ref, derivative):
-            assert abs(g.real - r.real) <= 4.5e-16 * abs(r.real) + 1e-300, (name, z, g, r)
-            assert abs(g.imag - r.imag) <= 4.5e-16 * abs(r.imag) + 1e-300, (name, z, g, r)
-            first_order = 0 < im < 1e-8 * ((1 - abs(re)) if name == "asin" else 1)
-            if first_order:
-                assert abs(g.imag / im - float(d)) <= 4.5e-16 * float(d), (name, z, g, d)
+        derivative = (1 / np.cosh(a) ** 2, 1 / np.sqrt((1 - a) * (1 + a)) if abs(re) < 1 else np.nan, 1 / (1 + a * a))
+        for name, g, r, d, f in zip(("tanh", "asin", "atan"), got, ref, derivative, numbas(re)):
+            if im < 1e-8 * ((1 - abs(re)) if name == "asin" else 1):   # the first-order form
+                assert g.real == f, (name, z, g, f)   # the real evaluation's number
+                assert abs(g.imag - im * float(d)) <= 4.5e-16 * im * float(d), (name, z, g, d)
+                # numba's complex function to rounding (its tanh loses cosh^2 - sinh^2's digits)
+                assert abs(g - r) <= (1e-15 if name != "tanh" else 1e-15 * np.cosh(re) ** 2) * abs(r), (name, z, g, r)
+            else:
+                assert g == r, (name, z, g, r)
     real = ours(0.7)
-    assert all(isinstance(x, float) for x in real) and real == (np.arcsin(0.7), np.arctan(0.7))
+    assert all(isinstance(x, float) for x in real) and real == numbas(0.7)
 
 
 # ------------------------------------------------------------------ the kernels' work arrays and solve

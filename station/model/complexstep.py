@@ -1,4 +1,4 @@
-"""sin, cos, sqrt, asin and atan for the compiled kernels, to first order in a complex step's imaginary part.
+"""sin, cos, sqrt, tanh, asin and atan for the compiled kernels, to first order in a complex step's imaginary part.
 
 Complex-step derivatives (station.model.contract) carry an imaginary part of ~1e-30 of the real
 one. There, f(a + ib) = f(a) + i b f'(a) + O(b^2) holds to the last bit: numba's complex sin is
@@ -11,8 +11,9 @@ numba's complex function (sqrt, also off the positive real axis), so these are r
 argument. asin and atan (the dependent coordinate phi, twice a state) take their first-order
 forms, asin(a) + i b / sqrt(1 - a^2) and atan(a) + i b / (1 + a^2), where the neglected second
 order is below the last bit (|b| < 1e-8 (1 - |a|) and |b| < 1e-8), at one real transcendental
-each instead of numba's complex logarithms and roots; they are within a unit or two in the last
-place of numba's complex functions, not bit for bit. Real arguments go to numpy's real
+each instead of numba's complex logarithms and roots, and tanh (the lateral hinges' friction,
+four times a member a step) tanh(a) + i b / cosh(a)^2 at two instead of four; they are within a
+unit or two in the last place of numba's complex functions, not bit for bit. Real arguments go to numpy's real
 functions: one text serves both number types.
 """
 from __future__ import annotations
@@ -42,6 +43,11 @@ def ccos(z):
 def csqrt(z):
     """sqrt(z) (see the module docstring)."""
     return np.sqrt(z)
+
+
+def ctanh(z):
+    """tanh(z) (see the module docstring)."""
+    return np.tanh(z)
 
 
 def casin(z):
@@ -120,3 +126,16 @@ def _catan(z):
             return np.arctan(z)
         return impl
     return lambda z: np.arctan(z)
+
+
+@overload(ctanh)
+def _ctanh(z):
+    if isinstance(z, types.Complex):
+        def impl(z):
+            a, b = z.real, z.imag
+            if abs(b) < SMALL_IMAG:
+                c = np.cosh(a)   # inf beyond |a| ~ 710: the derivative's 0, as it is to the last bit
+                return complex(np.tanh(a), b / (c * c))
+            return np.tanh(z)
+        return impl
+    return lambda z: np.tanh(z)

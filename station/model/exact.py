@@ -40,6 +40,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .complexstep import ctanh
 from .equations import _law, to_imu_axes
 from .generated_exact import exact_dependent, exact_kinematics
 from .unmanaged import borrow, view
@@ -360,7 +361,7 @@ def _dynamics(s, p, fc, wk):
         for i in range(3):
             Q += JG[i, a_] * FI[i]
         rhs[a_] = Q - bias
-    rhs[2] -= p[0] * fc[8] * np.tanh(xd[2] / fc[9])
+    rhs[2] -= p[0] * fc[8] * ctanh(xd[2] / fc[9])
     # constraints
     for n in range(2):
         J = JP if n == 0 else JQ

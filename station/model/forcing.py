@@ -20,6 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .complexstep import ctanh
 from .equations import damping, observe_sample
 from .exact import (N_FORCING, TAU_EPS, W_A2, W_B2, W_DJP, W_DJQ, W_J24, W_JP, W_JQ, W_PP, W_QP, W_V, W_V4,
                     W_XD, W_XDD, _dynamics, _solve, _work, imu_at, state_kinematics)
@@ -69,7 +70,7 @@ def _exact_remainder(x, jac, dc, g, r, wk):
         for k in range(4):
             jac_o[i, k] = g[G_JACO + 4 * i + k]
     damping(x, jac_o, dc, wo)
-    wo[1] -= g[G_R_O] * g[G_MU] * np.tanh(x[5] / g[G_EPS])   # the friction as the linear model has it
+    wo[1] -= g[G_R_O] * g[G_MU] * ctanh(x[5] / g[G_EPS])   # the friction as the linear model has it
     for i in range(4):
         acc = xdd[1 + i]
         for j in range(4):
@@ -91,7 +92,7 @@ def remainder(x, jac, dc, g, r, wk):
 @numba.njit(cache=True, nogil=True)
 def general_with(x, g, r, n):
     """Add the friction at x (8) and kappa M r (the remainder r given) to n (4)."""
-    n[1] -= g[G_R_O] * g[G_MU] * np.tanh(x[5] / g[G_EPS])
+    n[1] -= g[G_R_O] * g[G_MU] * ctanh(x[5] / g[G_EPS])
     kappa = g[G_KAPPA]
     if kappa != 0:
         for i in range(4):
