@@ -284,3 +284,16 @@ def test_solve_matches_numpy_and_carries_the_complex_step(dtype):
         np.testing.assert_allclose(x.real, ref, rtol=1e-12, atol=1e-13)
         if dtype is np.complex128:
             np.testing.assert_allclose(x.imag / h, -np.linalg.solve(K, dK @ ref), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.complex128])
+def test_a_singular_system_gives_nan_not_an_exception(dtype):
+    """A diverging trial step can reach a state whose constraint system is singular (the arms'
+    2 x 2 system with a zero column, found in a diagnosis's wild trial): _solve answers NaN, which
+    the fit rejects like any non-finite output, instead of raising a complex division by zero
+    from inside a threaded kernel."""
+    A = np.array([[0.0, 2.4e83], [0.0, -2.4e83]], dtype=dtype)
+    x = exact._solve(A, np.array([4.1e97, -4.1e97], dtype=dtype))
+    assert np.all(np.isnan(x))
+    K = np.array([[2.0, 1.0], [4.0, 2.0]], dtype=dtype)   # singular after one elimination step
+    assert np.all(np.isnan(exact._solve(K, np.ones(2, dtype=dtype))))

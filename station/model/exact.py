@@ -87,7 +87,7 @@ def _solve(Amat, bvec):
 
     Each pivot is inverted once and multiplied (a complex division costs ~6 times a product: the
     complex-step 8 x 8 solve went from ~1.2 to ~0.8 us on 2026-12-22's machine); Amat's diagonal
-    is left holding the pivots' inverses."""
+    is left holding the pivots' inverses. A singular system (an exactly zero pivot) gives NaN."""
     n = bvec.shape[0]
     for k in range(n):
         piv = k
@@ -104,6 +104,12 @@ def _solve(Amat, bvec):
             tmp = bvec[k]
             bvec[k] = bvec[piv]
             bvec[piv] = tmp
+        if Amat[k, k].real == 0.0 and Amat[k, k].imag == 0.0:
+            # singular (a trial state far outside the rig's range, say): no solution, NaN, which
+            # the fit rejects like any other non-finite output (a complex division would raise)
+            for i in range(n):
+                bvec[i] = np.nan
+            return bvec
         inv = 1.0 / Amat[k, k]
         Amat[k, k] = inv
         for i in range(k + 1, n):
