@@ -163,60 +163,58 @@ def test_instrument_effects_change_what_they_name():
     assert abs(np.mean(bias.y[:, 4] - base.y[:, 4]) - 0.01) < 1e-3
 
 
+@pytest.fixture(scope="module")
+def complex_functions():
+    """Compiled z -> station.model.complexstep's (sin, cos, sqrt, tanh, asin, atan)(z), and the same
+    of numba's own functions."""
+    import numba
+    from station.model.complexstep import casin, catan, ccos, csin, csqrt, ctanh
+
+    @numba.njit
+    def ours(z):
+        return csin(z), ccos(z), csqrt(z), ctanh(z), casin(z), catan(z)
+
+    @numba.njit
+    def numbas(z):
+        return np.sin(z), np.cos(z), np.sqrt(z), np.tanh(z), np.arcsin(z), np.arctan(z)
+
+    return ours, numbas
+
+
 @pytest.mark.parametrize("im", [0.0, 1e-30, 1e-12, 1e-6, 0.3])
-def test_complex_step_functions_are_numbas_complex_functions(im):
+def test_complex_step_functions_are_numbas_complex_functions(im, complex_functions):
     """station.model.complexstep's sin, cos and sqrt (what the generated exact kinematics call):
     for a complex step's tiny imaginary part the first-order form is numba's complex function bit for
     bit; for a larger one, and a square root off the positive real axis, they are numba's own to
     rounding; real arguments stay real."""
-    import numba
-    from station.model.complexstep import ccos, csin, csqrt
-
-    @numba.njit
-    def ours(z):
-        return csin(z), ccos(z), csqrt(z)
-
-    @numba.njit
-    def numbas(z):
-        return np.sin(z), np.cos(z), np.sqrt(z)
-
+    ours, numbas = complex_functions
     for re in (-2.5, -0.3, 1e-9, 0.7, 3.0):
         z = complex(re, im * max(1.0, abs(re)))
-        got, ref = ours(z), numbas(z)
+        got, ref = ours(z)[:3], numbas(z)[:3]
         for name, g, r in zip(("sin", "cos", "sqrt"), got, ref):
             first_order = abs(z.imag) < 1e-8 and (name != "sqrt" or re > 0)
             if first_order:
                 assert g == r, (name, z, g, r)
             else:
                 assert abs(g - r) <= 1e-15 * abs(r) + 1e-300, (name, z, g, r)
-    real = ours(0.7)
+    real = ours(0.7)[:3]
     assert all(isinstance(x, float) for x in real) and real == (np.sin(0.7), np.cos(0.7), np.sqrt(0.7))
 
 
 @pytest.mark.parametrize("im", [0.0, 1e-30, 1e-12, 1e-9, 1e-6, 0.3])
-def test_complex_step_tanh_asin_atan_are_the_derivative(im):
+def test_complex_step_tanh_asin_atan_are_the_derivative(im, complex_functions):
     """station.model.complexstep's tanh (the hinges' friction), asin and atan (the dependent
     coordinate phi): for a complex step's tiny imaginary part the first-order form, whose real part
     is the real function's and whose imaginary part is the derivative to the last bits (numba's
     complex tanh loses digits there); for larger ones and outside asin's real domain numba's own;
     real arguments stay real."""
-    import numba
-    from station.model.complexstep import casin, catan, ctanh
-
-    @numba.njit
-    def ours(z):
-        return ctanh(z), casin(z), catan(z)
-
-    @numba.njit
-    def numbas(z):
-        return np.tanh(z), np.arcsin(z), np.arctan(z)
-
+    ours, numbas = complex_functions
     for re in (-0.999, -0.3, 1e-9, 0.7, 0.9999999, 1.5, -4.0, 30.0):
         z = complex(re, im)
-        got, ref = ours(z), numbas(z)
+        got, ref = ours(z)[3:], numbas(z)[3:]
         a = np.longdouble(re)   # the derivatives in extended precision (x86: 64-bit mantissa)
         derivative = (1 / np.cosh(a) ** 2, 1 / np.sqrt((1 - a) * (1 + a)) if abs(re) < 1 else np.nan, 1 / (1 + a * a))
-        for name, g, r, d, f in zip(("tanh", "asin", "atan"), got, ref, derivative, numbas(re)):
+        for name, g, r, d, f in zip(("tanh", "asin", "atan"), got, ref, derivative, numbas(re)[3:]):
             if im < 1e-8 * ((1 - abs(re)) if name == "asin" else 1):   # the first-order form
                 assert g.real == f, (name, z, g, f)   # the real evaluation's number
                 assert abs(g.imag - im * float(d)) <= 4.5e-16 * im * float(d), (name, z, g, d)
@@ -224,8 +222,8 @@ def test_complex_step_tanh_asin_atan_are_the_derivative(im):
                 assert abs(g - r) <= (1e-15 if name != "tanh" else 1e-15 * np.cosh(re) ** 2) * abs(r), (name, z, g, r)
             else:
                 assert g == r, (name, z, g, r)
-    real = ours(0.7)
-    assert all(isinstance(x, float) for x in real) and real == numbas(0.7)
+    real = ours(0.7)[3:]
+    assert all(isinstance(x, float) for x in real) and real == numbas(0.7)[3:]
 
 
 # ------------------------------------------------------------------ the kernels' work arrays and solve
