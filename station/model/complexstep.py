@@ -1,4 +1,4 @@
-"""sin, cos, sqrt, tanh, asin and atan for the compiled kernels, to first order in a complex step's imaginary part.
+"""sin, cos, sqrt, tanh, asin and atan for the compiled kernels, to first order in a complex step.
 
 Complex-step derivatives (station.model.contract) carry an imaginary part of ~1e-30 of the real
 one. There, f(a + ib) = f(a) + i b f'(a) + O(b^2) holds to the last bit: numba's complex sin is
@@ -11,10 +11,12 @@ numba's complex function (sqrt, also off the positive real axis), so these are r
 argument. asin and atan (the dependent coordinate phi, twice a state) take their first-order
 forms, asin(a) + i b / sqrt(1 - a^2) and atan(a) + i b / (1 + a^2), where the neglected second
 order is below the last bit (|b| < 1e-8 (1 - |a|) and |b| < 1e-8), at one real transcendental
-each instead of numba's complex logarithms and roots, and tanh (the lateral hinges' friction,
-four times a member a step) tanh(a) + i b / cosh(a)^2 at two instead of four; they are within a
-unit or two in the last place of numba's complex functions, not bit for bit. Real arguments go to numpy's real
-functions: one text serves both number types.
+each instead of numba's complex logarithms and roots: within a unit or two in the last place of
+numba's complex functions, not bit for bit. tanh (the lateral hinges' friction, four times a
+member a step) takes tanh(a) + i b / cosh(a)^2, at two real transcendentals instead of four: its
+real part is the real tanh's, its imaginary part the derivative to 2 units in the last place,
+where numba's complex tanh loses the digits of cosh^2 - sinh^2 (6e-14 relative at |a| = 4).
+Real arguments go to numpy's real functions: one text serves both number types.
 """
 from __future__ import annotations
 
