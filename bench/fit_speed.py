@@ -6,13 +6,13 @@ scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobia
 and their ratio, first with the machine as it is, then with a CPU hog it starts itself (one busy
 process per core but one: the other core busy, as in the live station). Prints the machine, the
 BLAS and kernel threads and the load average beside every figure, and a fresh interpreter's first
-fit against its warm ones, the swing read from a file as `station fit` has it: with the linear
-fit's kernels by their ahead-of-time twins (station._aot, built by `station compile`), then by the
-JIT alone (STATION_AOT=0: numba's own initialisation with the first kernel), and by the JIT after
-numba's initialisation on another kernel (as in a process that simulated its swing first; the
-live fit process pays that while the first swing is recorded, station.estimation.load_kernels).
-The swing follows the physics the model describes (the exact physics with the rig file's arms for a model with nonlinear-kinematics, else
-the linear); the baseline always fits the linear model. Goals (issue 9): the station's fit at most
+fit against its warm ones, the swing read from a file as `station fit` has it: with the fit's
+kernels by their ahead-of-time twins (station._aot, built by `station compile`: the linear and the
+default model's; the line says whether numba's JIT was initialised all the same), then by the JIT
+alone (STATION_AOT=0: numba's own initialisation with the first kernel), and by the JIT after
+numba's initialisation on another kernel (as in a process that simulated its swing first).
+The swing follows the physics the model describes (the exact physics with the rig file's arms for
+a model with nonlinear-kinematics, else the linear); the baseline always fits the linear model. Goals (issue 9): the station's fit at most
 15 ms median idle and busy, at least 15x the baseline in the same run; a fresh process's first
 fit at most 50 ms over a warm one.
 
@@ -118,14 +118,16 @@ for _ in range(5):
     t0 = time.perf_counter()
     fit(s, rig, model=model)
     warm.append(time.perf_counter() - t0)
-print(json.dumps(dict(first=first, warm=sorted(warm)[2], ready=ready)))
+print(json.dumps(dict(first=first, warm=sorted(warm)[2], ready=ready,
+                      numba_initialised="numba.np.arraymath" in sys.modules)))
 """
 
 
-def fresh_process(model: str, series, rig, mode: str, env: dict | None = None) -> tuple[float, float, float]:
+def fresh_process(model: str, series, rig, mode: str, env: dict | None = None) -> tuple[float, float, float, bool]:
     """A new interpreter's first fit [s] of the swing read from a file (kernels loaded from the cache
-    the main run filled), the median of its next five, and (mode "numba-ready") the time numba's own
-    initialisation took on another kernel before the fit."""
+    the main run filled), the median of its next five, (mode "numba-ready") the time numba's own
+    initialisation took on another kernel before the fit, and whether numba's JIT was initialised
+    (numba.np.arraymath imported: a JIT kernel ran)."""
     import json
     import pickle
     import subprocess
@@ -138,7 +140,7 @@ def fresh_process(model: str, series, rig, mode: str, env: dict | None = None) -
         out = subprocess.run([sys.executable, "-c", FRESH, model, path, mode], capture_output=True, text=True,
                              check=True, env=dict(os.environ, **(env or {})))
     r = json.loads(out.stdout.strip().splitlines()[-1])
-    return r["first"], r["warm"], r["ready"]
+    return r["first"], r["warm"], r["ready"], r["numba_initialised"]
 
 
 def main() -> None:
@@ -188,18 +190,18 @@ def main() -> None:
         print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x){other}")
     from station import _aot
     twins = _aot.load() is not None
-    first, warm, _ = fresh_process(args.model, series, rig, "cold")
-    served = ("the linear model's kernels by their ahead-of-time twins (station._aot)" if twins else
-              "no ahead-of-time twins in the kernel cache (run `station compile`): the JIT's kernels")
-    own = "" if args.model == "linear" else "; this model's own kernels by the JIT, numba's initialisation with them"
-    print(f"fresh process, the swing read from a file: first fit {first * 1e3:.0f} ms ({served}{own}), then "
+    first, warm, _, jit = fresh_process(args.model, series, rig, "cold")
+    served = ("no ahead-of-time twins in the kernel cache (run `station compile`): the JIT's kernels" if not twins
+              else "some kernels by the JIT: numba initialised" if jit
+              else "every kernel by its ahead-of-time twin (station._aot): numba's JIT never initialised")
+    print(f"fresh process, the swing read from a file: first fit {first * 1e3:.0f} ms ({served}), then "
           f"median {warm * 1e3:.0f} ms: +{(first - warm) * 1e3:.0f} ms  (goal <= +50 ms; load average "
           f"{os.getloadavg()[0]:.2f})")
-    first, warm, _ = fresh_process(args.model, series, rig, "cold", {"STATION_AOT": "0"})
+    first, warm, _, _ = fresh_process(args.model, series, rig, "cold", {"STATION_AOT": "0"})
     print(f"fresh process, the JIT's kernels alone (STATION_AOT=0): first fit {first * 1e3:.0f} ms (numba's own "
           f"initialisation and the kernels from the cache), then median {warm * 1e3:.0f} ms: "
           f"+{(first - warm) * 1e3:.0f} ms  (load average {os.getloadavg()[0]:.2f})")
-    first, warm, ready = fresh_process(args.model, series, rig, "numba-ready", {"STATION_AOT": "0"})
+    first, warm, ready, _ = fresh_process(args.model, series, rig, "numba-ready", {"STATION_AOT": "0"})
     print(f"fresh process, the JIT's kernels, numba initialised first ({ready * 1e3:.0f} ms on another kernel): "
           f"first fit {first * 1e3:.0f} ms (its kernels from the cache), then median {warm * 1e3:.0f} ms: "
           f"+{(first - warm) * 1e3:.0f} ms  (load average {os.getloadavg()[0]:.2f})")

@@ -1,28 +1,36 @@
-"""Ahead-of-time compiled twins of the linear fit's serial kernels, for a fresh process's first fit.
+"""Ahead-of-time compiled twins of the fits' kernels, for a fresh process's first fit.
 
 A process's first call of any numba kernel pays numba's own initialisation before the kernel's
 code is loaded from the cache: its typing and target registries, the runtime's functions, the
 import of its implementation modules (~160 ms on this project's 2-core machine on 2026-12-18,
-~300 ms on 2026-12-22), whatever the kernel. A kernel cache cannot hold that. `station compile`
-therefore also builds the four kernels of the linear model's tangent-linear fit (KERNELS: the
-propagation and the outputs with their tangents, eq. (5)'s discretisation, the IMU's direction
-cosines), which are also every model's start values, into one CPython extension module by
-numba's ahead-of-time compiler (numba.pycc, which links numba's runtime into the module: loading
-it takes ~2 ms and none of numba's initialisation). The same numba functions, the same signatures
-the JIT compiled, the host's CPU and ISA features: the numbers are the JIT's (tests/test_aot.py).
-A record beside the module holds its SHA-256 (an altered or truncated file is never loaded) and
-each twin's signature: a twin does not check its arguments' dtypes, so `run` passes it only
-arguments of exactly that signature, anything else to the JIT.
+~300-700 ms on 2026-12-22), whatever the kernel, and then the kernel's load (~0.3 s for the
+default model's two large ones). A kernel cache cannot hold that. `station compile` therefore also
+builds the kernels the fits run (KERNELS: the linear model's tangent-linear propagation and
+outputs, eq. (5)'s discretisation and the IMU's direction cosines, which are also every model's
+start values; the default model's complex-step propagation and outputs through the exact
+kinematics) into one CPython extension module by numba's ahead-of-time compiler (numba.pycc, which
+links numba's runtime into the module: loading it takes a few ms and none of numba's
+initialisation). The same numba functions, the same signatures the JIT compiled, the host's CPU
+and ISA features: the numbers are the JIT's (tests/test_aot.py). A record beside the module holds
+its SHA-256 (an altered or truncated file is never loaded) and each twin's signature: a twin does
+not check its arguments' dtypes, so `run` passes it only arguments of exactly that signature,
+anything else to the JIT.
+
+Threads. numba.pycc compiles its exports with default flags, whose wrappers hold the GIL; the
+build compiles them as the JIT's nogil kernels are, releasing it around the call (the record says
+so: `releases_gil`). numba.pycc has no parallel target either: the two parallel kernels (numba
+prange over independent batch members, or tasks) are compiled serially, and `run` divides their
+work (SPLITS) into kernel_threads() parts that run at once, one in the calling thread, the others
+in a small pool: the same iterations, the JIT's numbers bit for bit, about its speed (a pass of the
+default 30 s fit's propagation: 40-62 ms either way, noisy machine). A joint fit's swing threads
+(station.estimation.solver.each_swing, `threads`) run each twin serially in themselves; with a
+module built before the twins released the GIL they take the JIT kernels instead.
 
 The module lives in the kernel cache (station._runtime: a directory keyed by the model sources),
 its name keyed by the numba version, the Python ABI and the host CPU, so a change of any of them
 finds no module and the JIT kernels serve until `station compile` builds it again. Where numba's
 ahead-of-time compiler or a C compiler is missing, the build fails with a one-line reason and the
 JIT kernels serve: nothing else depends on it.
-
-An ahead-of-time function holds the GIL while it runs (numba.pycc has no nogil), so a joint
-fit's swing threads (station.estimation.solver.each_swing), which overlap their kernels, take the
-JIT kernels (`threads`): the ahead-of-time ones serve the process's other threads.
 """
 from __future__ import annotations
 
@@ -44,8 +52,24 @@ KERNELS: tuple[tuple[str, str], ...] = (
     ("station.model.equations", "observe_tangent"),
     ("station.model.propagate", "_second_order_phi"),
     ("station.model.equations", "imu_dcm"),
+    ("station.model.propagate", "_propagate3"),
+    ("station.model.forcing", "observe_general"),
 )
-"""(module, function) of the kernels with an ahead-of-time twin: those a linear-model fit runs."""
+"""(module, function) of the kernels with an ahead-of-time twin: the four a linear-model fit runs,
+then the default model's propagation and outputs (the exact kinematics' complex step)."""
+
+SPLITS: dict[str, tuple] = {
+    # the ETD3 recursion's batch members: every per-member array sliced along its first axis
+    "_propagate3": ("rows", (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 13, 14), (12, 13)),
+    # the outputs' tasks lo..hi-1 (arguments 17, 18), written into y (argument 16)
+    "observe_general": ("range", (17, 18), 16),
+}
+"""The parallel kernels (numba prange) whose twin, compiled serially, runs in parts at once in
+threads (`_in_parts`): how their work divides, and which arguments the kernel returns. The parts
+are the kernel's own independent iterations, so the result is the JIT's bit for bit."""
+
+RELEASES_GIL = "releases_gil"
+"""The key, among a loaded module's kernels, of whether its twins release the GIL."""
 
 _local = threading.local()
 _module = None       # the loaded module, False once looked for and not found
@@ -93,24 +117,36 @@ def _describe(t) -> list | None:
         if t.layout != "C" or not t.aligned:
             return None
         return ["array", str(t.dtype), int(t.ndim), not t.mutable]
-    if t in (types.float64, types.int64, types.complex128):
-        return ["scalar", str(t)]
+    if t in (types.float64, types.int64, types.complex128, types.boolean):
+        return ["scalar", "bool" if t == types.boolean else str(t)]
     return None
 
 
-_SCALARS = {"float64": (float, np.floating), "int64": (int, np.integer), "complex128": (complex, np.complexfloating)}
+_SCALARS = {"float64": (float, np.floating), "int64": (int, np.integer), "complex128": (complex, np.complexfloating),
+            "bool": (bool, np.bool_)}
+_DTYPES = {name: np.dtype(name) for name in ("float64", "int64", "complex128", "int32", "float32", "complex64",
+                                              "bool", "uint8", "intp")}
 
 
 def _matches(args: tuple, desc: list) -> bool:
     """Whether args are exactly of the twin's signature: a twin does not check its arguments'
     dtypes (a complex array passed for a real one is read as the wrong numbers, or crashes), so
-    nothing else is ever passed to it."""
+    nothing else is ever passed to it. (A dtype is compared as a dtype, not by its name: numpy's
+    `dtype.name` is Python code, and a linear fit checks ~400 arguments.)"""
     if len(args) != len(desc):
         return False
     for a, d in zip(args, desc):
         if d[0] == "array":
-            if not (isinstance(a, np.ndarray) and a.dtype.name == d[1] and a.ndim == d[2]
-                    and a.flags.c_contiguous and a.flags.aligned and (d[3] or a.flags.writeable)):
+            if not isinstance(a, np.ndarray) or a.ndim != d[2]:
+                return False
+            dt = _DTYPES.get(d[1])
+            if not (a.dtype == dt if dt is not None else a.dtype.name == d[1]):
+                return False
+            f = a.flags
+            if not (f.c_contiguous and f.aligned and (d[3] or f.writeable)):
+                return False
+        elif d[1] == "bool":
+            if not isinstance(a, (bool, np.bool_)):
                 return False
         elif isinstance(a, (bool, np.bool_)) or not isinstance(a, _SCALARS[d[1]]) or isinstance(a, np.ndarray):
             return False
@@ -128,8 +164,10 @@ def _load_from(path: Path) -> dict | None:
         spec = importlib.util.spec_from_file_location(module_name(), path)
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
-        return {fn: [(getattr(mod, name), desc) for name, desc in record["twins"].get(fn, [])]
-                for _, fn in KERNELS}
+        twins = {fn: [(getattr(mod, name), desc) for name, desc in record["twins"].get(fn, [])]
+                 for _, fn in KERNELS}
+        twins[RELEASES_GIL] = record.get("releases_gil") is True
+        return twins
     except (ImportError, OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
 
@@ -161,6 +199,8 @@ def build(directory: Path | None = None) -> Path:
     for mod, fn in KERNELS:
         disp = getattr(importlib.import_module(mod), fn)
         if not disp.signatures:
+            if fn in SPLITS:
+                continue   # the default model's kernels, where no fit by it ran: the JIT serves them
             raise BuildError(f"kernel {fn} is not compiled yet (run a linear fit first)")
         for k, sig in enumerate(disp.signatures):   # every signature the JIT compiled: fn__0, fn__1, ...
             desc = [_describe(t) for t in sig]
@@ -178,15 +218,28 @@ def build(directory: Path | None = None) -> Path:
             from numba.core import codegen
             model_features = codegen.AOTCPUCodegen._customize_tm_features
             codegen.AOTCPUCodegen._customize_tm_features = lambda self: _host()[1]
+            # and wrappers that release the GIL around the call, as the JIT's nogil kernels do
+            # (numba.pycc compiles its exports with default flags, which hold it)
+            from numba.pycc import compiler as pycc_compiler
+            plain_flags = pycc_compiler.Flags
+
+            class NoGilFlags(plain_flags):
+                def __init__(self, *args, **kwargs):
+                    super().__init__(*args, **kwargs)
+                    self.release_gil = True
+
+            pycc_compiler.Flags = NoGilFlags
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     cc.compile()
             finally:
                 codegen.AOTCPUCodegen._customize_tm_features = model_features
+                pycc_compiler.Flags = plain_flags
             built = Path(tmp) / path.name
             record = path.with_suffix(".json")
-            Path(tmp, record.name).write_text(json.dumps({"sha256": _digest(built), "twins": twins}) + "\n")
+            Path(tmp, record.name).write_text(json.dumps({"sha256": _digest(built), "twins": twins,
+                                                          "releases_gil": True}) + "\n")
             os.replace(Path(tmp, record.name), record)
             os.replace(built, path)
     except Exception as exc:   # no C compiler or Python headers, a full disk: the toolchain's own words
@@ -214,10 +267,18 @@ def load() -> dict | None:
     return _module or None
 
 
+def releases_gil() -> bool:
+    """Whether the loaded module's twins release the GIL while they run (every module this
+    version builds; one built before holds it): a swing thread may then take them."""
+    twins = load()
+    return bool(twins and twins.get(RELEASES_GIL))
+
+
 def jit_loaded() -> bool:
-    """Whether every kernel of KERNELS has a JIT specialisation in this process (numba initialised
-    and the kernels loaded: a swing thread starts at no cost)."""
-    for mod, fn in KERNELS:
+    """Whether every kernel a linear-model fit runs (the first four of KERNELS) has a JIT
+    specialisation in this process (numba initialised and the kernels loaded: a swing thread that
+    must take the JIT starts at no cost)."""
+    for mod, fn in KERNELS[:4]:
         disp = getattr(sys.modules.get(mod), fn, None)
         if disp is None or not disp.signatures:
             return False
@@ -225,26 +286,105 @@ def jit_loaded() -> bool:
 
 
 class threads:
-    """Context: the calling thread overlaps its kernels with other threads' (a swing thread), so it
-    takes the JIT kernels, which release the GIL."""
+    """Context: the calling thread overlaps its kernels with other threads' (a swing thread): it
+    runs every kernel serially in itself, by the twins where they release the GIL, else by the JIT
+    (whose kernels release it)."""
+
+    mode = "swing"
 
     def __enter__(self):
-        self._before = getattr(_local, "jit", False)
-        _local.jit = True
+        self._before = getattr(_local, "mode", None)
+        _local.mode = self.mode
         return self
 
     def __exit__(self, *exc):
-        _local.jit = self._before
+        _local.mode = self._before
         return False
+
+
+class jit_only(threads):
+    """Context: every kernel the calling thread runs is the JIT's (`station compile` compiles and
+    caches them so, and builds the twins from their signatures)."""
+
+    mode = "jit"
+
+
+def kernel_threads() -> int:
+    """The threads a parallel kernel's twin runs in (`_in_parts`): numba's kernel threads
+    (numba.get_num_threads once its threading layer runs, else NUMBA_NUM_THREADS, which
+    station._runtime sets from STATION_KERNEL_THREADS), without starting numba's threads."""
+    import numba
+    par = sys.modules.get("numba.np.ufunc.parallel")
+    if par is not None and getattr(par, "_is_initialized", False):
+        return max(int(numba.get_num_threads()), 1)
+    return max(int(numba.config.NUMBA_NUM_THREADS), 1)
+
+
+def _parts(name: str, args: tuple, k: int) -> list[tuple]:
+    """args of kernel `name` as up to k argument tuples of disjoint work (SPLITS)."""
+    kind, at, _ = SPLITS[name]
+    if kind == "rows":
+        n = args[at[0]].shape[0]
+        cuts = [n * i // k for i in range(k + 1)]
+        out = []
+        for a, b in zip(cuts, cuts[1:]):
+            if b > a:
+                part = list(args)
+                for i in at:
+                    part[i] = args[i][a:b]
+                out.append(tuple(part))
+        return out
+    lo, hi = int(args[at[0]]), int(args[at[1]])
+    cuts = [lo + (hi - lo) * i // k for i in range(k + 1)]
+    out = []
+    for a, b in zip(cuts, cuts[1:]):
+        if b > a:
+            part = list(args)
+            part[at[0]], part[at[1]] = a, b
+            out.append(tuple(part))
+    return out
+
+
+_pool = None   # (pid, workers, ThreadPoolExecutor) of `_in_parts`
+
+
+def _in_parts(twin, name: str, args: tuple):
+    """The serial twin of a parallel kernel over its work in kernel_threads() parts at once, one in
+    this thread and the others in a pool (a twin releases the GIL); returns what the kernel does."""
+    global _pool
+    parts = _parts(name, args, kernel_threads())
+    if len(parts) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with _lock:
+            if _pool is None or _pool[0] != os.getpid() or _pool[1] < len(parts) - 1:
+                _pool = (os.getpid(), len(parts) - 1, ThreadPoolExecutor(max_workers=len(parts) - 1,
+                                                                         thread_name_prefix="station-kernel"))
+            pool = _pool[2]
+        futures = [pool.submit(twin, *p) for p in parts[1:]]
+        try:
+            twin(*parts[0])
+        finally:
+            for f in futures:   # every part writes into the caller's arrays: all end before this returns
+                f.result()
+    elif parts:
+        twin(*parts[0])
+    ret = SPLITS[name][2]
+    return tuple(args[i] for i in ret) if isinstance(ret, tuple) else args[ret]
 
 
 def run(dispatcher, *args):
     """dispatcher(*args) for the numba dispatcher of one of KERNELS, by its ahead-of-time twin where
-    the module is loaded, this thread is not a swing thread and the arguments are exactly of a
-    twin's signature (`_matches`), else by the dispatcher (the JIT)."""
-    if not getattr(_local, "jit", False):
-        twins = load()
-        for twin, desc in () if twins is None else twins.get(dispatcher.py_func.__name__, ()):
+    the module is loaded and the arguments are exactly of a twin's signature (`_matches`), else by
+    the dispatcher (the JIT). A parallel kernel's twin runs in parts in threads (`_in_parts`); in a
+    swing thread (`threads`) every twin runs serially, and only where the twins release the GIL."""
+    mode = getattr(_local, "mode", None)
+    swing = mode == "swing"
+    twins = None if mode == "jit" else load()
+    if twins is not None and (not swing or twins.get(RELEASES_GIL)):
+        name = dispatcher.py_func.__name__
+        for twin, desc in twins.get(name, ()):
             if _matches(args, desc):
+                if name in SPLITS and twins.get(RELEASES_GIL) and not swing:
+                    return _in_parts(twin, name, args)
                 return twin(*args)
     return dispatcher(*args)

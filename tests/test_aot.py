@@ -27,13 +27,18 @@ def module_path() -> Path:
     assert d is not None
     path = _aot._path(d)
     if _aot._load_from(path) is None:
-        from station.estimation import fit
+        from station.estimation import FitOptions, fit
         from station.io.presets import simulate_preset
-        rig, series = simulate_preset("beaver", 8.0, seed=0, physics="linear")
-        fit(series, rig, model="linear")
-        imu_dcm(np.zeros((1, 3)), np.eye(3))   # the real signature too, as `station compile` leaves it
+        with _aot.jit_only():
+            rig, series = simulate_preset("beaver", 8.0, seed=0, physics="linear")
+            fit(series, rig, model="linear")
+            fit(series, rig, model=DEFAULT, options=FitOptions(max_iterations=1))
+            imu_dcm(np.zeros((1, 3)), np.eye(3))   # the real signature too, as `station compile` leaves it
         _aot.build()
     return path
+
+
+DEFAULT = "linear+nonlinear-kinematics+arm-dynamics"
 
 
 FIT = r"""
@@ -41,7 +46,7 @@ import json, pickle, sys
 from station.estimation import fit
 with open(sys.argv[1], "rb") as f:
     rig, series = pickle.load(f)   # read, as `station fit` reads its recording: no kernel has run yet
-r = fit(series, rig, model="linear")
+r = fit(series, rig, model=sys.argv[2])
 from station import _aot
 print(json.dumps(dict(values={n: r.params[n].value for n in r.sigma}, sigma=r.sigma,
                       corrected=r.sigma_corrected, twins=_aot.load() is not None,
@@ -49,24 +54,28 @@ print(json.dumps(dict(values={n: r.params[n].value for n in r.sigma}, sigma=r.si
 """
 
 
-def _fit(swing: Path, env: dict) -> dict:
-    proc = subprocess.run([sys.executable, "-c", FIT, str(swing)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=600, env=dict(os.environ, **env))
+def _fit(swing: Path, env: dict, model: str = "linear") -> dict:
+    proc = subprocess.run([sys.executable, "-c", FIT, str(swing), model], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600, env=dict(os.environ, **env))
     assert proc.returncode == 0, proc.stderr[-800:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_a_fresh_process_fits_by_the_twins_as_the_jit_does_without_initialising_numba(module_path, tmp_path):
+@pytest.mark.parametrize("model", ["linear", DEFAULT])
+def test_a_fresh_process_fits_by_the_twins_as_the_jit_does_without_initialising_numba(module_path, tmp_path,
+                                                                                      model):
     """Two fresh processes fit the same 30 s swing, one by the twins, one with STATION_AOT=0 (the
     JIT): the estimates, Cramer-Rao and corrected sigmas are equal float for float, and the
     process with the twins never initialised numba's implementation (numba.np.arraymath, which its
-    first JIT call imports, was never imported): the first-use cost was not paid, not hidden."""
+    first JIT call imports, was never imported): the first-use cost was not paid, not hidden. For
+    the linear model (its tangent kernels) and the default one (the exact kinematics' complex-step
+    propagation and outputs, whose serial twins run in parts in threads)."""
     import pickle
-    from station.io.presets import simulate_preset
+    from station.io.presets import model_physics, simulate_preset
     swing = tmp_path / "swing.pkl"
-    swing.write_bytes(pickle.dumps(simulate_preset("beaver", 30.0, seed=3, physics="linear")))
-    twins = _fit(swing, {})
-    jit = _fit(swing, {"STATION_AOT": "0"})
+    swing.write_bytes(pickle.dumps(simulate_preset("beaver", 30.0, seed=3, physics=model_physics(model))))
+    twins = _fit(swing, {}, model)
+    jit = _fit(swing, {"STATION_AOT": "0"}, model)
     assert twins["twins"] and not jit["twins"]
     assert not twins["numba_initialised"] and jit["numba_initialised"]
     for key in ("values", "sigma", "corrected"):
@@ -168,7 +177,7 @@ def test_a_failed_build_says_why_in_one_line_and_station_compile_still_succeeds(
         warnings.simplefilter("ignore")   # numba.pycc's pending deprecation
         from numba.pycc import CC
     rig, series = simulate_preset("beaver", 8.0, seed=0, physics="linear")
-    with _aot.threads():   # the JIT kernels compiled in this process: the build's signatures
+    with _aot.jit_only():   # the JIT kernels compiled in this process: the build's signatures
         fit(series, rig, model="linear")
 
     def broken(self):
@@ -183,3 +192,89 @@ def test_a_failed_build_says_why_in_one_line_and_station_compile_still_succeeds(
     assert main(["compile"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("warning: the ahead-of-time build failed: ")
+
+
+@pytest.fixture(scope="module")
+def parallel_calls(module_path) -> dict:
+    """The arguments of the default model's propagation and outputs kernels in a short fit of it
+    ({kernel name: (dispatcher, arguments)}, copies taken before the call)."""
+    from station.estimation import FitOptions, fit
+    from station.io.presets import simulate_preset
+    from station.model import extended, propagate
+    rig, series = simulate_preset("beaver", 10.0, seed=2, physics="exact")
+    calls = {}
+    original = _aot.run
+
+    def spy(dispatcher, *args):
+        calls.setdefault(dispatcher.py_func.__name__,
+                         (dispatcher, tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)))
+        return original(dispatcher, *args)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(propagate, "_run", spy)
+    mp.setattr(extended, "_run", spy)
+    try:
+        fit(series, rig, model=DEFAULT, options=FitOptions(max_iterations=1))
+    finally:
+        mp.undo()
+    assert set(calls) >= set(_aot.SPLITS)
+    return calls
+
+
+def _fresh(args: tuple) -> tuple:
+    return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
+
+
+@pytest.mark.parametrize("name", sorted(_aot.SPLITS))
+@pytest.mark.parametrize("parts", [1, 2, 3, 7])
+def test_a_parallel_kernel_s_twin_in_parts_gives_the_jit_s_numbers(parallel_calls, name, parts, monkeypatch):
+    """The propagation's members and the outputs' tasks split into 1, 2, 3 or 7 parts (more than
+    the members of a trajectory group) cover the work once: the twin run so, in threads, gives the
+    JIT's parallel kernel's arrays bit for bit, the carried state of a resumable propagation too."""
+    twins = _aot.load()
+    assert twins is not None and twins.get(name), "the module has no twin of " + name
+    dispatcher, args = parallel_calls[name]
+    expected_args = _fresh(args)
+    expected = dispatcher(*expected_args)
+    monkeypatch.setattr(_aot, "kernel_threads", lambda: parts)
+    got_args = _fresh(args)
+    got = _aot.run(dispatcher, *got_args)
+    expected = expected if isinstance(expected, tuple) else (expected,)
+    got = got if isinstance(got, tuple) else (got,)
+    assert len(got) == len(expected)
+    for a, b in zip(got, expected):
+        assert np.array_equal(a, b)
+    for a, b in zip(got_args, expected_args):   # every output and carried array
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b)
+    assert len(_aot._parts(name, args, parts)) == min(parts, len(_aot._parts(name, args, 10 ** 6)))
+
+
+def test_the_twins_release_the_gil_while_they_run(parallel_calls):
+    """A twin runs in another thread while this one keeps counting: this thread's steps fall inside
+    the middle half of the twin's run (a twin that held the GIL would leave none there: this
+    thread could run no Python until it returned)."""
+    import threading
+    import time
+    twins = _aot.load()
+    assert twins is not None and twins.get(_aot.RELEASES_GIL)
+    _, args = parallel_calls["_propagate3"]
+    twin = twins["_propagate3"][0][0]
+    spans, steps, done = [], [], threading.Event()
+
+    def work():
+        for _ in range(5):
+            a = _fresh(args)
+            t0 = time.perf_counter()
+            twin(*a)
+            spans.append((t0, time.perf_counter()))
+        done.set()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    while not done.is_set():
+        steps.append(time.perf_counter())
+    worker.join()
+    steps = np.array(steps)
+    inside = sum(int(np.count_nonzero((steps > a + (b - a) / 4) & (steps < b - (b - a) / 4))) for a, b in spans)
+    assert inside > 0

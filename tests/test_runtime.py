@@ -133,8 +133,9 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
     """station.estimation.load_kernels (the live fit process's warm-up) leaves the propagation,
     output and tangent kernels loaded in a new process, and the fit that follows runs no kernel
     that was not (every dispatcher's signatures are the same after the fit as before it). The
-    tangent kernels are those of the JIT with STATION_AOT=0, else their ahead-of-time twins
-    (station._aot), which need no loading: their JIT dispatchers stay uncompiled."""
+    kernels are those of the JIT with STATION_AOT=0, else their ahead-of-time twins (station._aot:
+    the linear model's tangent kernels and the default model's propagation and outputs), which
+    need no loading: their JIT dispatchers stay uncompiled."""
     body = ("import numba, json\n"
             "from station.estimation import fit, load_kernels\n"
             "from station.io.presets import load_preset, preset_truth\n"
@@ -162,10 +163,9 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
         before, loaded, after, twins = json.loads(proc.stdout.strip().splitlines()[-1])
         assert twins == (aot == "1") or (aot == "1" and not _aot._path(_aot._directory()).is_file())
         assert all(n == 0 for n in before.values()), before
-        tangent = {"propagate_tangent", "observe_tangent"}
-        assert all(n >= 1 for k, n in loaded.items() if not twins or k not in tangent), loaded
-        if twins:
-            assert all(loaded[k] == 0 for k in tangent), loaded   # served by the twins
+        served = set(before) if twins else set()   # by the twins
+        assert all(n >= 1 for k, n in loaded.items() if k not in served), loaded
+        assert all(loaded[k] == 0 for k in served), loaded
         assert after == loaded
 
 

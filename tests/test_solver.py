@@ -367,19 +367,24 @@ def _joint_numbers(monkeypatch, threads: str):
 
 def test_a_joint_fits_swings_in_threads_give_the_serial_numbers_bit_for_bit(monkeypatch):
     """The swings of a joint fit are independent blocks: evaluated in threads (STATION_SWING_THREADS
-    = 3, by the JIT kernels) the estimates, the Cramer-Rao and the corrected sigmas are those of the
-    serial fit (= 1, by the ahead-of-time twins where they are built), float for float, and the
-    threads were used (the linear model's tangent path is concurrent). Where the twins are loaded
-    and the JIT kernels are not, a joint fit of fewer than THREADS_PAY_SWINGS swings runs serially
-    (no numba initialisation to pay for the threads)."""
+    = 3, by the ahead-of-time twins where they are built, which release the GIL, else by the JIT)
+    the estimates, the Cramer-Rao and the corrected sigmas are those of the serial fit (= 1), float
+    for float, and the threads were used (the linear model's tangent path is concurrent); by the
+    JIT kernels in the threads too. Only twins that hold the GIL (a module built before they
+    released it), with the JIT kernels not loaded, make a joint fit of fewer than
+    THREADS_PAY_SWINGS swings run serially (no numba initialisation to pay for the threads)."""
     from station import _aot
-    with monkeypatch.context() as m:
-        m.setattr(_aot, "jit_loaded", lambda: True)
-        threaded = _joint_numbers(m, "3")
+    threaded = _joint_numbers(monkeypatch, "3")
     serial = _joint_numbers(monkeypatch, "1")
     assert threaded[:3] == serial[:3]
     assert any(threaded[3]) and not any(serial[3])   # evaluations that could run in threads did
+    with monkeypatch.context() as m:
+        m.setattr(_aot, "load", lambda: None)   # the JIT in the threads
+        jit = _joint_numbers(m, "3")
+    assert jit[:3] == serial[:3] and any(jit[3])
     if _aot.load() is not None:
+        assert _aot.releases_gil()   # every module this version builds
+        monkeypatch.setattr(_aot, "releases_gil", lambda: False)
         monkeypatch.setattr(_aot, "jit_loaded", lambda: False)
         assert not any(_joint_numbers(monkeypatch, "3")[3])
 

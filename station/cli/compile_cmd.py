@@ -6,9 +6,10 @@ cache the first fit of a fresh install pays that compile (about a minute of CPU 
 2-core machine); `station compile` pays it ahead, at install (the README's first command runs it),
 by running every kernel once: a short exact-physics swing with massive arms (the simulator's
 kernels), its fit by the default model with arm dynamics (the complex-step kernels of the extended
-family), by the linear model (the tangent-linear kernels) and a linear-physics simulation. Then it
-builds the linear fit's kernels ahead of time (station._aot: a fresh process's first fit without
-numba's initialisation; a one-line warning where that cannot be built) and writes the station's
+family), by the linear model (the tangent-linear kernels) and a linear-physics simulation, every
+kernel by the JIT. Then it builds the linear and the default model's fit kernels ahead of time
+(station._aot: a fresh process's first fit without numba's initialisation; a one-line warning
+where that cannot be built) and writes the station's
 Python bytecode (where Python does not write it itself). A second run finds everything cached and
 takes a few seconds.
 """
@@ -76,17 +77,18 @@ def compile_cmd() -> None:
     click.echo(f"kernel cache: {cache_directory()}")
     total = time.perf_counter()
     cpu = time.process_time()
+    from .. import _aot
     steps = _steps()
     total_steps = len(steps) + 2   # then the ahead-of-time kernels and the bytecode
     for k, (label, step) in enumerate(steps, start=1):
         t0 = time.perf_counter()
         click.echo(f"  [{k}/{total_steps}] {label} ...", nl=False)
-        step()
+        with _aot.jit_only():   # the JIT's kernels, compiled and cached (the twins are built from them)
+            step()
         click.echo(f" {time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
-    click.echo(f"  [{len(steps) + 1}/{total_steps}] the linear fit's kernels ahead of time (a fresh process's "
+    click.echo(f"  [{len(steps) + 1}/{total_steps}] the fits' kernels ahead of time (a fresh process's "
                "first fit) ...", nl=False)
-    from .. import _aot
     try:
         _aot.build()
         click.echo(f" {time.perf_counter() - t0:.1f} s")

@@ -158,11 +158,12 @@ def swing_threads() -> int:
 
 
 THREADS_PAY_SWINGS = 32
-"""A joint fit in a process whose JIT tangent kernels are not loaded yet, but whose ahead-of-time
-twins are (station._aot), runs its swings serially by the twins below this many swings: the
-threads, which need the JIT (the twins hold the GIL), gain ~30 % of the swings' time on 2 cores
-(13 ms a 30 s swing on this project's machine), and numba's first-use initialisation with the
-kernels' loading costs ~0.45 s once."""
+"""With an ahead-of-time module whose twins hold the GIL (one built before they released it:
+station._aot.releases_gil), a joint fit in a process whose JIT tangent kernels are not loaded yet
+runs its swings serially by the twins below this many swings: the threads, which then need the
+JIT, gain ~30 % of the swings' time on 2 cores (13 ms a 30 s swing on this project's machine), and
+numba's first-use initialisation with the kernels' loading costs ~0.45 s once. Twins that release
+the GIL serve the swing threads themselves."""
 
 
 def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
@@ -175,7 +176,8 @@ def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
     global _pool
     items = list(items)
     n = swing_threads()
-    if concurrent and len(items) < THREADS_PAY_SWINGS and not _aot.jit_loaded() and _aot.load() is not None:
+    if (concurrent and len(items) < THREADS_PAY_SWINGS and _aot.load() is not None and not _aot.releases_gil()
+            and not _aot.jit_loaded()):
         concurrent = False
     if not concurrent or n < 2 or len(items) < 2:
         return [fn(x) for x in items]
@@ -187,8 +189,8 @@ def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
 
 
 def _in_thread(fn: Callable, x):
-    """fn(x) in a swing thread: its kernels overlap the other threads', so it takes the JIT
-    kernels, which release the GIL (station._aot: the ahead-of-time twins hold it)."""
+    """fn(x) in a swing thread: its kernels overlap the other threads', so each runs serially and
+    releases the GIL (station._aot.threads: the twins where they release it, else the JIT's)."""
     with _aot.threads():
         return fn(x)
 

@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .._aot import run as _run
 from ..constants import G0
 from ..errors import StationError
 from ..params import Parameter, ParameterSet
@@ -226,11 +227,13 @@ class ExtendedModel(LinearModel):
         cc = np.complex128
         pos = np.stack([v["x_M"], v["y_M"], v["z_M"]], -1)
         ns = np.zeros((0, 0, 4), dtype=cc) if ns is None else c(ns, dtype=cc)
-        order, starts = forcing.member_groups(np.asarray(member))
-        return forcing.observe_general(c(xs, dtype=cc), ns, member, c(sy.A, dtype=cc), c(sy.Minv, dtype=cc),
-                                       c(sy.jac, dtype=cc), c(sy.dc, dtype=cc), c(pos, dtype=cc),
-                                       c(v["R_l"], dtype=cc), c(self.dcm(v, rig), dtype=cc), c(bias, dtype=cc),
-                                       c(R_o, dtype=cc), G0, c(gx, dtype=cc), order, starts)
+        member = np.asarray(member)
+        order, starts = forcing.member_groups(member)
+        y = np.empty((member.shape[0], xs.shape[1], 6), dtype=cc)
+        return _run(forcing.observe_general, c(xs, dtype=cc), ns, member, c(sy.A, dtype=cc), c(sy.Minv, dtype=cc),
+                    c(sy.jac, dtype=cc), c(sy.dc, dtype=cc), c(pos, dtype=cc), c(v["R_l"], dtype=cc),
+                    c(self.dcm(v, rig), dtype=cc), c(bias, dtype=cc), c(R_o, dtype=cc), G0, c(gx, dtype=cc),
+                    order, starts, y, 0, forcing.observe_tasks(starts))
 
     def start_model(self) -> LinearModel:
         return LinearModel()

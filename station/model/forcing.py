@@ -168,12 +168,22 @@ OBSERVE_PARTS = 2
 """`observe_general` takes each trajectory's samples in this many parts (balance between the threads)."""
 
 
+def observe_tasks(starts: np.ndarray) -> int:
+    """The number of `observe_general`'s tasks for the groups `starts` (member_groups)."""
+    return (starts.shape[0] - 1) * OBSERVE_PARTS
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
-def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g, order, starts):
+def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, grav, g, order, starts, y, lo, hi):
     """Eq. (6) with the extensions' forces and the exact output remainder, for states xs (K, N, 8);
     batch member b reads trajectory member[b]; per member as station.model.equations.observe, and g
     (B, G_LEN). ns (K, N, 4): the generalized forces at the states if known (from the propagation),
-    else an array of shape (0, 0, 4): they are computed. Returns y (B, N, 6) in F_M [rad/s, m/s^2].
+    else an array of shape (0, 0, 4): they are computed. Fills y (B, N, 6) in F_M [rad/s, m/s^2]
+    and returns it.
+
+    lo, hi: the tasks lo..hi-1 of `observe_tasks(starts)` (all: 0, observe_tasks(starts)), each a
+    trajectory's part of the samples. A subset fills only its tasks' samples of y, so that disjoint
+    ranges may run at once (station._aot runs its serial twin that way, in threads).
 
     order, starts (member_groups): the members a trajectory at a time. Members of one trajectory
     that differ only in the output's own parameters (IMU position and orientation, biases) share
@@ -181,10 +191,8 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
     costly part): only the IMU's own point (exact.imu_at) is evaluated per member. Shared only when
     the kinematics' inputs are equal (state, R_o, d, r, e and q''), so the result is, bit for bit,
     every member evaluated alone."""
-    nb = member.shape[0]
     n_s = xs.shape[1]
     dt = xs.dtype
-    y = np.empty((nb, n_s, 6), dtype=dt)
     # the threads read and write these through views without a reference count (station.model.unmanaged)
     xs_, ns_, member_, A_, Minv_, jac_, dc_ = borrow(xs), borrow(ns), borrow(member), borrow(A), borrow(Minv), \
         borrow(jac), borrow(dc)
@@ -196,7 +204,7 @@ def observe_general(xs, ns, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o,
     # static blocks of the threads then share the first trajectory's extra members too (samples are
     # independent, so the result is the same bit for bit)
     part = (n_s + OBSERVE_PARTS - 1) // OBSERVE_PARTS
-    for task in numba.prange(n_groups * OBSERVE_PARTS):
+    for task in numba.prange(lo, hi):
         gi = task % n_groups
         n0 = (task // n_groups) * part
         w = np.empty(4, dtype=dt)

@@ -382,8 +382,8 @@ class Propagation:
             raise RuntimeError("the propagation has ended")
         xs = np.empty((self.k, n, 8), dtype=np.complex128)
         ws = np.empty((self.k, n, 4), dtype=np.complex128)
-        _propagate3(*self._mats, self._x, self._wm, self._rem, self.node == 0, bool(last), int(n), xs, ws,
-                    self._gx)
+        _run(_propagate3, *self._mats, self._x, self._wm, self._rem, self.node == 0, bool(last), int(n), xs, ws,
+             self._gx)
         self.node += n
         self.done = bool(last)
         return xs, ws
