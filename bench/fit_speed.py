@@ -195,16 +195,16 @@ def main() -> None:
               else "some kernels by the JIT: numba initialised" if jit
               else "every kernel by its ahead-of-time twin (station._aot): numba's JIT never initialised")
     print(f"fresh process, the swing read from a file: first fit {first * 1e3:.0f} ms ({served}), then "
-          f"median {warm * 1e3:.0f} ms: +{(first - warm) * 1e3:.0f} ms  (goal <= +50 ms; load average "
+          f"median {warm * 1e3:.0f} ms: {(first - warm) * 1e3:+.0f} ms  (goal <= +50 ms; load average "
           f"{os.getloadavg()[0]:.2f})")
     first, warm, _, _ = fresh_process(args.model, series, rig, "cold", {"STATION_AOT": "0"})
     print(f"fresh process, the JIT's kernels alone (STATION_AOT=0): first fit {first * 1e3:.0f} ms (numba's own "
           f"initialisation and the kernels from the cache), then median {warm * 1e3:.0f} ms: "
-          f"+{(first - warm) * 1e3:.0f} ms  (load average {os.getloadavg()[0]:.2f})")
+          f"{(first - warm) * 1e3:+.0f} ms  (load average {os.getloadavg()[0]:.2f})")
     first, warm, ready, _ = fresh_process(args.model, series, rig, "numba-ready", {"STATION_AOT": "0"})
     print(f"fresh process, the JIT's kernels, numba initialised first ({ready * 1e3:.0f} ms on another kernel): "
           f"first fit {first * 1e3:.0f} ms (its kernels from the cache), then median {warm * 1e3:.0f} ms: "
-          f"+{(first - warm) * 1e3:.0f} ms  (load average {os.getloadavg()[0]:.2f})")
+          f"{(first - warm) * 1e3:+.0f} ms  (load average {os.getloadavg()[0]:.2f})")
 
 
 if __name__ == "__main__":
