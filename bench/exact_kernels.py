@@ -7,7 +7,8 @@ Prints, beside the machine, the BLAS and kernel threads and the load average:
 - one pass of the default model's propagation (station.model.propagate._propagate3, the exact
   remainder once a member a step) and of its outputs (station.model.forcing.observe_general), with
   the arguments a fit of the 30 s Beaver swing gives them, on one kernel thread and on all of them:
-  the per-member-step cost and what the threads gain.
+  the per-member-step cost and what the threads gain; by the JIT and by the ahead-of-time twin
+  (station._aot: the serial twin in parts, in threads), where `station compile` built it.
 
 These are the figures of docs/estimation.md ("The exact kernels"). No goal of its own: the fit's
 goals are bench/fit_speed.py's.
@@ -26,9 +27,10 @@ import time
 import numba
 import numpy as np
 
+from station import _aot
 from station.estimation import fit
 from station.io.presets import model_physics, simulate_preset
-from station.model import exact, forcing, propagate
+from station.model import exact, propagate
 
 MODEL = "linear+nonlinear-kinematics+arm-dynamics"
 
@@ -63,28 +65,31 @@ def per_evaluation(dtype, rounds: int, n: int = 20_000) -> tuple[float, float]:
 
 def captured_arguments() -> dict:
     """The arguments of the first propagation and outputs pass of a default-model fit of the 30 s
-    Beaver swing (copies, so that each timed call starts from the same inputs)."""
+    Beaver swing (copies, so that each timed call starts from the same inputs), by kernel name:
+    (the JIT dispatcher, the arguments)."""
+    from station.model import extended
     rig, series = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(MODEL))
     cap: dict = {}
-    originals = propagate._propagate3, forcing.observe_general
+    original = _aot.run
 
-    def spy(key, fn):
-        def call(*a):
-            cap.setdefault(key, [x.copy() if isinstance(x, np.ndarray) else x for x in a])
-            return fn(*a)
-        return call
+    def spy(dispatcher, *a):
+        cap.setdefault(dispatcher.py_func.__name__, (dispatcher, [x.copy() if isinstance(x, np.ndarray) else x
+                                                                  for x in a]))
+        return original(dispatcher, *a)
 
-    propagate._propagate3 = spy("propagation", originals[0])
-    forcing.observe_general = spy("outputs", originals[1])
+    propagate._run, extended._run = spy, spy
     try:
+        with _aot.jit_only():   # the JIT's kernels compiled / loaded too
+            fit(series, rig, model=MODEL)
         fit(series, rig, model=MODEL)
     finally:
-        propagate._propagate3, forcing.observe_general = originals
+        propagate._run = extended._run = original
     return cap
 
 
-def per_pass(fn, args, threads: int, rounds: int) -> float:
-    """The minimum seconds of one call of fn on `threads` kernel threads."""
+def per_pass(call, args, threads: int, rounds: int) -> float:
+    """The minimum seconds of one call(*args) on `threads` kernel threads (numba's, and the parts
+    of an ahead-of-time twin: station._aot.kernel_threads)."""
     before = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:
@@ -92,7 +97,7 @@ def per_pass(fn, args, threads: int, rounds: int) -> float:
         for _ in range(rounds):
             a = copy.deepcopy(args)
             t = time.perf_counter()
-            fn(*a)
+            call(*a)
             times.append(time.perf_counter() - t)
         return min(times)
     finally:
@@ -114,18 +119,23 @@ def main() -> None:
     for name, dtype in (("real", float), ("complex step", complex)):
         lo, med = per_evaluation(dtype, args.rounds)
         print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
-    prop = cap["propagation"]
+    dispatcher, prop = cap["_propagate3"]
     members, nodes = prop[6].shape[0], prop[11]
-    outs = cap["outputs"]
-    for label, fn, a in (("propagation", propagate._propagate3, prop), ("outputs", forcing.observe_general, outs)):
-        one = per_pass(fn, a, 1, max(3, args.rounds // 3))
-        line = f"  {label} pass ({members} trajectories, {nodes} nodes): 1 thread {one * 1e3:.1f} ms"
-        if label == "propagation":
-            line += f" ({one / (members * nodes) * 1e6:.2f} us a member-step)"
-        if threads > 1:
-            many = per_pass(fn, a, threads, max(3, args.rounds // 3))
-            line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
-        print(line)
+    twins = _aot.load()
+    for label, name in (("propagation", "_propagate3"), ("outputs", "observe_general")):
+        dispatcher, a = cap[name]
+        ways = [("JIT", dispatcher)]
+        if twins and twins.get(name) and twins.get(_aot.RELEASES_GIL):
+            ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
+        for way, call in ways:
+            one = per_pass(call, a, 1, max(3, args.rounds // 3))
+            line = f"  {label} pass ({members} trajectories, {nodes} nodes), {way}: 1 thread {one * 1e3:.1f} ms"
+            if label == "propagation":
+                line += f" ({one / (members * nodes) * 1e6:.2f} us a member-step)"
+            if threads > 1:
+                many = per_pass(call, a, threads, max(3, args.rounds // 3))
+                line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
+            print(line)
     print(f"  load average {os.getloadavg()[0]:.2f} at the end")
 
 
