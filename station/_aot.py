@@ -312,12 +312,18 @@ class jit_only(threads):
 def kernel_threads() -> int:
     """The threads a parallel kernel's twin runs in (`_in_parts`): numba's kernel threads
     (numba.get_num_threads once its threading layer runs, else NUMBA_NUM_THREADS, which
-    station._runtime sets from STATION_KERNEL_THREADS), without starting numba's threads."""
+    station._runtime sets from STATION_KERNEL_THREADS), without starting numba's threads, and at
+    most the CPUs this process may run on (numba counts the machine's: a container limited to 2
+    of 64 would otherwise split a kernel 64 ways)."""
     import numba
     par = sys.modules.get("numba.np.ufunc.parallel")
     if par is not None and getattr(par, "_is_initialized", False):
-        return max(int(numba.get_num_threads()), 1)
-    return max(int(numba.config.NUMBA_NUM_THREADS), 1)
+        n = int(numba.get_num_threads())
+    else:
+        n = int(numba.config.NUMBA_NUM_THREADS)
+    if hasattr(os, "sched_getaffinity"):
+        n = min(n, len(os.sched_getaffinity(0)))
+    return max(n, 1)
 
 
 def _parts(name: str, args: tuple, k: int) -> list[tuple]:

@@ -278,3 +278,17 @@ def test_the_twins_release_the_gil_while_they_run(parallel_calls):
     steps = np.array(steps)
     inside = sum(int(np.count_nonzero((steps > a + (b - a) / 4) & (steps < b - (b - a) / 4))) for a, b in spans)
     assert inside > 0
+
+
+def test_a_twin_s_parts_follow_the_kernel_threads_and_the_cpus_this_process_may_use(monkeypatch):
+    """kernel_threads: numba's thread count (STATION_KERNEL_THREADS through NUMBA_NUM_THREADS), at
+    most the CPUs of this process's affinity, at least one."""
+    import numba
+    import os as _os
+    monkeypatch.setattr(numba.config, "NUMBA_NUM_THREADS", 64)
+    monkeypatch.setitem(sys.modules, "numba.np.ufunc.parallel", None)   # numba's threads not started
+    if hasattr(_os, "sched_getaffinity"):
+        monkeypatch.setattr(_os, "sched_getaffinity", lambda pid: {0, 1})
+        assert _aot.kernel_threads() == 2
+    monkeypatch.setattr(numba.config, "NUMBA_NUM_THREADS", 1)
+    assert _aot.kernel_threads() == 1
