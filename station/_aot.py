@@ -327,26 +327,20 @@ def kernel_threads() -> int:
 
 
 def _parts(name: str, args: tuple, k: int) -> list[tuple]:
-    """args of kernel `name` as up to k argument tuples of disjoint work (SPLITS)."""
+    """args of kernel `name` as up to k argument tuples of disjoint work (SPLITS): its batch rows
+    lo..hi-1 sliced, or its task range cut."""
     kind, at, _ = SPLITS[name]
-    if kind == "rows":
-        n = args[at[0]].shape[0]
-        cuts = [n * i // k for i in range(k + 1)]
-        out = []
-        for a, b in zip(cuts, cuts[1:]):
-            if b > a:
-                part = list(args)
-                for i in at:
-                    part[i] = args[i][a:b]
-                out.append(tuple(part))
-        return out
-    lo, hi = int(args[at[0]]), int(args[at[1]])
+    lo, hi = (0, args[at[0]].shape[0]) if kind == "rows" else (int(args[at[0]]), int(args[at[1]]))
     cuts = [lo + (hi - lo) * i // k for i in range(k + 1)]
     out = []
     for a, b in zip(cuts, cuts[1:]):
         if b > a:
             part = list(args)
-            part[at[0]], part[at[1]] = a, b
+            if kind == "rows":
+                for i in at:
+                    part[i] = args[i][a:b]
+            else:
+                part[at[0]], part[at[1]] = a, b
             out.append(tuple(part))
     return out
 
