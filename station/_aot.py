@@ -39,6 +39,7 @@ import hashlib
 import importlib
 import importlib.machinery
 import importlib.util
+import inspect
 import json
 import os
 import sys
@@ -60,13 +61,27 @@ then the default model's propagation and outputs (the exact kinematics' complex 
 
 SPLITS: dict[str, tuple] = {
     # the ETD3 recursion's batch members: every per-member array sliced along its first axis
-    "_propagate3": ("rows", (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 13, 14), (12, 13)),
-    # the outputs' tasks lo..hi-1 (arguments 17, 18), written into y (argument 16)
-    "observe_general": ("range", (17, 18), 16),
+    "_propagate3": ("rows", ("phi", "gam1", "gam2", "gam3", "jac", "dc", "cx", "cwm", "crem", "xs", "ws", "gx"),
+                    ("xs", "ws")),
+    # the outputs' tasks lo..hi-1, written into y
+    "observe_general": ("range", ("lo", "hi"), "y"),
 }
 """The parallel kernels (numba prange) whose twin, compiled serially, runs in parts at once in
-threads (`_in_parts`): how their work divides, and which arguments the kernel returns. The parts
-are the kernel's own independent iterations, so the result is the JIT's bit for bit."""
+threads (`_in_parts`): how their work divides (the kernel's arguments by name) and what the
+kernel returns. The parts are the kernel's own independent iterations, so the result is the
+JIT's bit for bit."""
+
+
+@functools.lru_cache(maxsize=None)
+def _split(name: str) -> tuple:
+    """SPLITS[name] with the argument names as positions in the kernel's signature."""
+    kind, at, ret = SPLITS[name]
+    module = next(mod for mod, fn in KERNELS if fn == name)
+    dispatcher = getattr(importlib.import_module(module), name)
+    params = list(inspect.signature(dispatcher.py_func).parameters)
+    place = params.index
+    return kind, tuple(map(place, at)), tuple(map(place, ret)) if isinstance(ret, tuple) else place(ret)
+
 
 RELEASES_GIL = "releases_gil"
 """The key, among a loaded module's kernels, of whether its twins release the GIL."""
@@ -329,7 +344,7 @@ def kernel_threads() -> int:
 def _parts(name: str, args: tuple, k: int) -> list[tuple]:
     """args of kernel `name` as up to k argument tuples of disjoint work (SPLITS): its batch rows
     lo..hi-1 sliced, or its task range cut."""
-    kind, at, _ = SPLITS[name]
+    kind, at, _ = _split(name)
     lo, hi = (0, args[at[0]].shape[0]) if kind == "rows" else (int(args[at[0]]), int(args[at[1]]))
     cuts = [lo + (hi - lo) * i // k for i in range(k + 1)]
     out = []
@@ -368,7 +383,7 @@ def _in_parts(twin, name: str, args: tuple):
                 f.result()
     elif parts:
         twin(*parts[0])
-    ret = SPLITS[name][2]
+    ret = _split(name)[2]
     return tuple(args[i] for i in ret) if isinstance(ret, tuple) else args[ret]
 
 
