@@ -17,3 +17,8 @@ MIN_IMPORT_SECONDS = 2.0
 MIN_FIT_SECONDS = 5.0
 """[s] shortest swing the estimator takes: several swing periods are needed (the Beaver's yaw period
 is 7 s)."""
+
+COACH_TARGET_SIGMA = 0.1
+"""[%] the swing coach's default target of every relative sigma (a 30 s Beaver swing at 20 Hz
+reaches ~0.04 %): station.diagnosis.coach.TARGET_SIGMA, here so that the command line's options
+name it without importing the coach (and with it the estimator and scipy.stats)."""

@@ -210,3 +210,30 @@ def test_fit_one_swing_of_a_recording_with_a_quiet_start(tmp_path, capsys):
     assert code == 0, err
     assert "fitting the swing found" in err and " s (" in err
     assert json.loads(outp)["parameters"]["r"] == obj["parameters"]["r"]
+
+
+IMPORTED = ("import sys\n"
+            "from station.cli import main\n"
+            "code = main(sys.argv[1:])\n"
+            "heavy = ['scipy.stats', 'scipy.optimize', 'scipy.signal', 'rerun', 'station.diagnosis.engine']\n"
+            "print('imported:', ' '.join(m for m in heavy if m in sys.modules), file=sys.stderr)\n"
+            "raise SystemExit(code)\n")
+
+
+def _imported(*argv: str) -> tuple[int, set[str]]:
+    p = subprocess.run([sys.executable, "-c", IMPORTED, *argv], capture_output=True, text=True, timeout=600)
+    line = [l for l in p.stderr.splitlines() if l.startswith("imported:")][-1]
+    return p.returncode, set(line.split()[1:])
+
+
+def test_help_and_fit_import_only_what_they_use(recording):
+    """`station --help` and `station fit` (its report's whiteness p-values included) import neither
+    scipy.stats, scipy.optimize, scipy.signal, the viewer nor the diagnosis engine: each of those
+    cost a fitting command ~0.4-0.7 s of its start (`station fit` of a 30 s swing took 3.0-3.5 s,
+    its fit ~0.4 s of it). `station diagnose` does import the engine."""
+    code, mods = _imported("--help")
+    assert code == 0 and not mods, mods
+    code, mods = _imported("fit", str(recording), "--json")
+    assert code == 0 and not mods, mods
+    code, mods = _imported("diagnose", str(recording), "--json")
+    assert code == 0 and "station.diagnosis.engine" in mods

@@ -124,7 +124,7 @@ def _float_text(value: float | None) -> str:
 
 def _coach_options(f):
     """The swing coach's options of record and replay (station.diagnosis.coach)."""
-    from ..diagnosis.coach import TARGET_SIGMA
+    from ..constants import COACH_TARGET_SIGMA as TARGET_SIGMA   # not the coach itself: it imports scipy.stats
     f = click.option("--no-coach", "no_coach", is_flag=True, help="no swing coach in the status line and Rerun")(f)
     return click.option("--target-sigma", type=float, default=TARGET_SIGMA, show_default=True,
                         help="swing coach: a swing is good enough once the predicted sigma of r, Iy_B, "

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..constants import COACH_TARGET_SIGMA
 from ..estimation import default_model, fit
 from ..estimation.solver import FitOptions
 from ..model.contract import batch
@@ -59,8 +60,9 @@ COACH_ITERATIONS = 3
 """Gauss-Newton iterations of the coach's short fit (~1 s of CPU for 600 samples)."""
 COACH_MAX_SAMPLES = 1200
 """The coach thins the data to at most this many samples (every k-th), so its cost is bounded."""
-TARGET_SIGMA = 0.1
-"""[%] default target of every relative sigma (a 30 s Beaver swing at 20 Hz reaches ~0.04 %)."""
+TARGET_SIGMA = COACH_TARGET_SIGMA
+"""[%] default target of every relative sigma (a 30 s Beaver swing at 20 Hz reaches ~0.04 %;
+station.constants.COACH_TARGET_SIGMA)."""
 PUSH_BELOW = 0.3
 """[-] a wanted mode less excited than this fraction of the most excited one is to be pushed (the
 built-in Beaver push, modelled on the paper's, has its least excited wanted mode at ~0.46)."""

@@ -25,7 +25,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..rig import Rig
 from ..model.contract import batch
@@ -93,6 +92,7 @@ def rig_modes(values: Mapping[str, float], rig: Rig, model: LinearModel | None =
     lam, vec = lam[upper], vec[:, upper]
     shapes = np.abs(vec[:4])
     shapes /= np.linalg.norm(shapes, axis=0)
+    from scipy.optimize import linear_sum_assignment   # here: scipy.optimize takes ~0.4 s to import
     rows, cols = linear_sum_assignment(-shapes)    # rows: coordinates, cols: modes
     out = []
     for coord, k in zip(rows, cols):

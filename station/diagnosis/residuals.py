@@ -45,8 +45,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
-from scipy.optimize import minimize_scalar
+from scipy.special import chdtrc
 
 from ..constants import MIN_SAMPLES
 from ..estimation.result import FitResult
@@ -345,7 +344,7 @@ def whiteness(x: np.ndarray, lags: int | None = None, alpha: float = DEFAULT_ALP
     dof = L - int(fitted)
     band = 1.96 / np.sqrt(n)
     return Whiteness(_frozen(k), _frozen(rho), float(band), float(np.mean(np.abs(rho) > band)), L, q, dof,
-                     float(stats.chi2.sf(q, dof)), float(alpha), n)
+                     float(chdtrc(dof, q)), float(alpha), n)   # chi2(dof)'s survival function at q
 
 
 # --------------------------------------------------------------------------- spectrum
@@ -405,6 +404,7 @@ class _Periodogram:
     def refine(self, f0: float, x: np.ndarray) -> float:
         """The least-squares (for one sinusoid in white noise, maximum-likelihood) frequency [Hz] within
         a bin of the grid frequency f0 [Hz]: the best of REFINE_STEPS steps, then Brent's search."""
+        from scipy.optimize import minimize_scalar   # here: scipy.optimize takes ~0.4 s to import
         explained = lambda f: -self.sinusoid(f, x)[2]   # noqa: E731
         steps = f0 + np.linspace(-1.0, 1.0, REFINE_STEPS) * self.bin
         best = steps[int(np.argmin([explained(f) for f in steps]))]
