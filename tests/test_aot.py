@@ -194,6 +194,11 @@ def test_a_failed_build_says_why_in_one_line_and_station_compile_still_succeeds(
     assert len(err) == 1 and err[0].startswith("warning: the ahead-of-time build failed: ")
 
 
+def _fresh(args: tuple) -> tuple:
+    """args with every array copied (a kernel writes into its own)."""
+    return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
+
+
 @pytest.fixture(scope="module")
 def parallel_calls(module_path) -> dict:
     """The arguments of the default model's propagation and outputs kernels in a short fit of it
@@ -206,8 +211,7 @@ def parallel_calls(module_path) -> dict:
     original = _aot.run
 
     def spy(dispatcher, *args):
-        calls.setdefault(dispatcher.py_func.__name__,
-                         (dispatcher, tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)))
+        calls.setdefault(dispatcher.py_func.__name__, (dispatcher, _fresh(args)))
         return original(dispatcher, *args)
 
     mp = pytest.MonkeyPatch()
@@ -219,10 +223,6 @@ def parallel_calls(module_path) -> dict:
         mp.undo()
     assert set(calls) >= set(_aot.SPLITS)
     return calls
-
-
-def _fresh(args: tuple) -> tuple:
-    return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
 
 
 @pytest.mark.parametrize("name", sorted(_aot.SPLITS))
