@@ -230,10 +230,11 @@ def test_help_and_fit_import_only_what_they_use(recording):
     """`station --help` and `station fit` (its report's whiteness p-values included) import neither
     scipy.stats, scipy.optimize, scipy.signal, the viewer nor the diagnosis engine: each of those
     cost a fitting command ~0.4-0.7 s of its start (`station fit` of a 30 s swing took 3.0-3.5 s,
-    its fit ~0.4 s of it). `station diagnose` does import the engine."""
+    its fit ~0.4 s of it). `station diagnose` does import the engine, but not scipy.stats either
+    (its chi-square tails come from scipy.special: station.diagnosis.chi2)."""
     code, mods = _imported("--help")
     assert code == 0 and not mods, mods
     code, mods = _imported("fit", str(recording), "--json")
     assert code == 0 and not mods, mods
     code, mods = _imported("diagnose", str(recording), "--json")
-    assert code == 0 and "station.diagnosis.engine" in mods
+    assert code == 0 and "station.diagnosis.engine" in mods and "scipy.stats" not in mods

@@ -45,7 +45,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from ..constants import INERTIA
 from ..errors import DataError, FitError, StationError
@@ -54,6 +53,7 @@ from ..estimation.start import start_parameters
 from ..model import EXTENSIONS, get_variant
 from ..params import FIXED, FREE, ParameterSet
 from ..rig import Rig
+from . import chi2
 from ..series import CHANNELS, ImuSeries
 from .residuals import ResidualReport, analyse_fit
 
@@ -278,7 +278,7 @@ def score_tests(res: FitResult, series: ImuSeries, rig: Rig, names: Sequence[str
         lm = float((gh / de) @ np.linalg.pinv(eff / np.outer(de, de), rcond=1e-10) @ (gh / de))
         k = len(idx)
         lm = max(lm, 0.0)
-        out.append(Candidate(n, lm, k, float(stats.chi2.sf(lm, k)), float(stats.chi2.logsf(lm, k))))
+        out.append(Candidate(n, lm, k, float(chi2.sf(lm, k)), float(chi2.logsf(lm, k))))
     out.sort(key=lambda c: (c.log_p, -c.statistic / c.dof))
     return out
 
@@ -390,7 +390,7 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
         tested = EXTENSIONS[ext].tested
         est = {t: (new.params[t].value, new.sigma.get(t, float("nan"))) for t in tested if t in new.params}
         before = current is not None
-        return Step(ext, lr / c, k, float(stats.chi2.sf(max(lr / c, 0.0), k)), 2 * k - lr, k * math.log(n) - lr,
+        return Step(ext, lr / c, k, float(chi2.sf(max(lr / c, 0.0), k)), 2 * k - lr, k * math.log(n) - lr,
                     _loglik(current) if before else -math.inf, _loglik(new),
                     _rms(current) if before else nan_rms, _rms(new),
                     _white(analyse_fit(current, rig, alpha=REPORT_ALPHA)) if before else {c: False for c in CHANNELS},
@@ -447,7 +447,7 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
                 continue
             if not new.converged:
                 continue
-            tried.append((float(stats.chi2.sf(max(lr, 0.0), c.dof)), -lr, c, new, lr))
+            tried.append((float(chi2.sf(max(lr, 0.0), c.dof)), -lr, c, new, lr))
         # the rivals are ranked by their likelihood ratios; the best is then tested at the level alpha
         # with its ratio scaled for coloured residuals (module docstring, step 4)
         tried.sort(key=lambda x: (x[0], x[1]))
@@ -455,12 +455,12 @@ def diagnose(series: ImuSeries, rig: Rig, base_model: str | None = None, *, alph
             break
         _, _, cand, new, lr_raw = tried[0]
         cf = colour_factor(new, EXTENSIONS[cand.name].tested)
-        if stats.chi2.sf(max(lr_raw / cf, 0.0), cand.dof) >= alpha:
+        if chi2.sf(max(lr_raw / cf, 0.0), cand.dof) >= alpha:
             notes.append(f"{cand.name} would be significant on white residuals (likelihood ratio {lr_raw:.1f}) "
                          f"but the residuals are coloured (variance inflation {cf:.1f}): not accepted")
             break
         wald = wald_statistic(new, EXTENSIONS[cand.name](), rig)
-        if stats.chi2.sf(wald, cand.dof) >= alpha:
+        if chi2.sf(wald, cand.dof) >= alpha:
             # the likelihood rose, but not by the hypothesis: its parameters stayed at their null values
             # within their sigma. The refit found a better optimum of the current model (real swings
             # whose valleys the start values miss); continue from there, the hypothesis not accepted

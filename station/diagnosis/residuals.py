@@ -45,12 +45,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtrc
 
 from ..constants import MIN_SAMPLES
 from ..estimation.result import FitResult
 from ..rig import Rig
 from ..series import CHANNEL_UNITS, CHANNELS
+from . import chi2
 from .modes import Mode, rig_modes
 
 DEFAULT_ALPHA = 0.05
@@ -344,7 +344,7 @@ def whiteness(x: np.ndarray, lags: int | None = None, alpha: float = DEFAULT_ALP
     dof = L - int(fitted)
     band = 1.96 / np.sqrt(n)
     return Whiteness(_frozen(k), _frozen(rho), float(band), float(np.mean(np.abs(rho) > band)), L, q, dof,
-                     float(chdtrc(dof, q)), float(alpha), n)   # chi2(dof)'s survival function at q
+                     chi2.sf(q, dof), float(alpha), n)
 
 
 # --------------------------------------------------------------------------- spectrum
