@@ -3,6 +3,8 @@
     modes.py      the rig's four modes of oscillation from parameter values (eq. (5)), named
     residuals.py  per channel: level against resolution, whiteness, spectral lines located among the
                   modes' frequencies, harmonics and combinations; `analyse`, `analyse_fit`
+    chi2.py       the chi-square tail of the whiteness and the engine's tests (scipy.stats' numbers,
+                  from scipy.special)
 """
 from __future__ import annotations
 
