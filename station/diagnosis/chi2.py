@@ -21,21 +21,22 @@ from scipy.special import chdtr, chdtrc, gammaincinv
 
 def sf(x: float, k: float) -> float:
     """P(X > x) for X ~ chi2(k) (k > 0 degrees of freedom): 1 at and below 0, NaN for NaN."""
-    x = float(x)
-    if math.isnan(x):
-        return math.nan
-    if x <= 0.0:
-        return 1.0
-    return float(chdtrc(k, x))
+    return _tail(x, k, log=False)
 
 
 def logsf(x: float, k: float) -> float:
     """log P(X > x) for X ~ chi2(k): 0 at and below 0, -inf where the tail underflows, NaN for NaN."""
+    return _tail(x, k, log=True)
+
+
+def _tail(x: float, k: float, log: bool) -> float:
     x = float(x)
     if math.isnan(x):
         return math.nan
     if x <= 0.0:
-        return 0.0
+        return 0.0 if log else 1.0
+    if not log:
+        return float(chdtrc(k, x))
     if x > 2.0 * float(gammaincinv(k / 2.0, 0.5)):
         with np.errstate(divide="ignore"):
             return float(np.log(chdtrc(k, x)))
