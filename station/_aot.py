@@ -372,6 +372,8 @@ def _in_parts(twin, name: str, args: tuple):
         from concurrent.futures import ThreadPoolExecutor
         with _lock:
             if _pool is None or _pool[0] != os.getpid() or _pool[1] < len(parts) - 1:
+                if _pool is not None and _pool[0] == os.getpid():
+                    _pool[2].shutdown(wait=False)   # too few workers (more kernel threads now): its idle threads end
                 _pool = (os.getpid(), len(parts) - 1, ThreadPoolExecutor(max_workers=len(parts) - 1,
                                                                          thread_name_prefix="station-kernel"))
             pool = _pool[2]
