@@ -3,12 +3,15 @@
 Prints, beside the machine, the BLAS and kernel threads and the load average:
 - one evaluation of the exact dynamics (station.model.exact._dynamics: the arm constraints'
   dependent coordinates, the kinematics, the 8 x 8 KKT solve) in real and in complex-step
-  arithmetic, the minimum and median over --rounds rounds of 20,000 evaluations;
-- one pass of the default model's propagation (station.model.propagate._propagate3, the exact
-  remainder once a member a step) and of its outputs (station.model.forcing.observe_general), with
-  the arguments a fit of the 30 s Beaver swing gives them, on one kernel thread and on all of them:
-  the per-member-step cost and what the threads gain; by the JIT and by the ahead-of-time twin
-  (station._aot: the serial twin in parts, in threads), where `station compile` built it.
+  arithmetic, the minimum and median over --rounds rounds of 20,000 evaluations, and one with its
+  forward-mode tangent along the fit's directions (station.model.exact_tangent);
+- one pass of the default model's trajectory tangent (station.model.forcing_tangent, the fit's
+  sensitivities: one real trajectory with its tangent columns), and of the complex-step
+  propagation it replaced (station.model.propagate._propagate3, the exact remainder once a member
+  a step) and of the outputs (station.model.forcing.observe_general), with the arguments a fit of
+  the 30 s Beaver swing gives them, on one kernel thread and on all of them: the per-member-step
+  cost and what the threads gain; by the JIT and by the ahead-of-time twin (station._aot: the
+  serial twin in parts, in threads), where `station compile` built it.
 
 These are the figures of docs/estimation.md ("The exact kernels"). No goal of its own: the fit's
 goals are bench/fit_speed.py's.
@@ -30,7 +33,7 @@ import numpy as np
 from station import _aot
 from station.estimation import fit
 from station.io.presets import model_physics, simulate_preset
-from station.model import exact, propagate
+from station.model import exact, exact_tangent, propagate
 
 MODEL = "linear+nonlinear-kinematics+arm-dynamics"
 
@@ -63,11 +66,39 @@ def per_evaluation(dtype, rounds: int, n: int = 20_000) -> tuple[float, float]:
     return min(times), statistics.median(times)
 
 
+@numba.njit
+def _tangent_evaluations(s, Ts, p, Tp, fc, Tfc, n):
+    wk = exact._work(s.dtype)
+    tk = exact_tangent.tangent_work(Ts.shape[1])
+    acc = 0.0
+    for _ in range(n):
+        exact_tangent.dynamics_tangent(s, Ts, p, Tp, fc, Tfc, wk, tk)
+        acc += wk[exact.W_XDD][1]
+    return acc
+
+
+def per_tangent_evaluation(columns: int, rounds: int, n: int = 5_000) -> tuple[float, float]:
+    """(min, median) seconds of one exact dynamics evaluation with its tangent along `columns`
+    directions (station.model.exact_tangent.dynamics_tangent)."""
+    rng = np.random.default_rng(0)
+    fc = exact.forcing_vector(np.full(8, 0.01), 0.001)
+    Ts, Tp = rng.normal(size=(8, columns)), rng.normal(size=(16, columns))
+    Tfc = rng.normal(size=(fc.size, columns))
+    _tangent_evaluations(STATE, Ts, PARAMS, Tp, fc, Tfc, 10)
+    times = []
+    for _ in range(rounds):
+        t = time.perf_counter()
+        _tangent_evaluations(STATE, Ts, PARAMS, Tp, fc, Tfc, n)
+        times.append((time.perf_counter() - t) / n)
+    return min(times), statistics.median(times)
+
+
 def captured_arguments() -> dict:
-    """The arguments of the first propagation and outputs pass of a default-model fit of the 30 s
-    Beaver swing (copies, so that each timed call starts from the same inputs), by kernel name:
-    (the JIT dispatcher, the arguments)."""
-    from station.model import extended
+    """The arguments of the first sensitivity pass of a default-model fit of the 30 s Beaver swing
+    (copies, so that each timed call starts from the same inputs), by kernel name: (the JIT
+    dispatcher, the arguments): the trajectory's tangent (the fit's own path), and the complex-step
+    propagation and outputs of the same pass with the tangent turned off (the path before it)."""
+    from station.model import extended, forcing_tangent
     rig, series = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(MODEL))
     cap: dict = {}
     original = _aot.run
@@ -77,13 +108,21 @@ def captured_arguments() -> dict:
                                                                   for x in a]))
         return original(dispatcher, *a)
 
-    propagate._run, extended._run = spy, spy
+    ready = extended.ExtendedModel._tangent_ready
     try:
         with _aot.jit_only():   # the JIT's kernels compiled / loaded too
             fit(series, rig, model=MODEL)
+        forcing_tangent._run = spy
+        fit(series, rig, model=MODEL)
+        forcing_tangent._run = original
+        extended.ExtendedModel._tangent_ready = lambda self, *a: False
+        with _aot.jit_only():
+            fit(series, rig, model=MODEL)
+        propagate._run, extended._run = spy, spy
         fit(series, rig, model=MODEL)
     finally:
-        propagate._run = extended._run = original
+        propagate._run = extended._run = forcing_tangent._run = original
+        extended.ExtendedModel._tangent_ready = ready
     return cap
 
 
@@ -119,10 +158,23 @@ def main() -> None:
     for name, dtype in (("real", float), ("complex step", complex)):
         lo, med = per_evaluation(dtype, args.rounds)
         print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
+    dispatcher, tan = cap["propagate_general_tangent"]
+    columns = tan[16].shape[1]
+    lo, med = per_tangent_evaluation(columns, args.rounds)
+    print(f"  exact dynamics with its tangent along {columns} directions, one evaluation: min {lo * 1e6:.2f} us, "
+          f"median {med * 1e6:.2f} us (the complex step: {columns + 1} complex evaluations)")
     dispatcher, prop = cap["_propagate3"]
     members, nodes = prop[6].shape[0], prop[11]
     twins = _aot.load()
-    for label, name in (("propagation", "_propagate3"), ("outputs", "observe_general")):
+    dispatcher, tan = cap["propagate_general_tangent"]
+    ways = [("JIT", dispatcher)]
+    if twins and twins.get("propagate_general_tangent"):
+        ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
+    for way, call in ways:
+        one = per_pass(call, tan, 1, max(3, args.rounds // 3))
+        print(f"  trajectory tangent pass (1 trajectory, {columns} columns, {nodes} nodes), {way}: 1 thread "
+              f"{one * 1e3:.1f} ms ({one / nodes * 1e6:.1f} us a step)")
+    for label, name in (("complex-step propagation", "_propagate3"), ("outputs", "observe_general")):
         dispatcher, a = cap[name]
         ways = [("JIT", dispatcher)]
         if twins and twins.get(name) and twins.get(_aot.RELEASES_GIL):
@@ -130,7 +182,7 @@ def main() -> None:
         for way, call in ways:
             one = per_pass(call, a, 1, max(3, args.rounds // 3))
             line = f"  {label} pass ({members} trajectories, {nodes} nodes), {way}: 1 thread {one * 1e3:.1f} ms"
-            if label == "propagation":
+            if label == "complex-step propagation":
                 line += f" ({one / (members * nodes) * 1e6:.2f} us a member-step)"
             if threads > 1:
                 many = per_pass(call, a, threads, max(3, args.rounds // 3))

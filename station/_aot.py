@@ -7,9 +7,9 @@ import of its implementation modules (~160 ms on this project's 2-core machine o
 default model's two large ones). A kernel cache cannot hold that. `station compile` therefore also
 builds the kernels the fits run (KERNELS: the linear model's tangent-linear propagation and
 outputs, eq. (5)'s discretisation and the IMU's direction cosines, which are also every model's
-start values; the default model's complex-step propagation and outputs through the exact
-kinematics) into one CPython extension module by numba's ahead-of-time compiler (numba.pycc, which
-links numba's runtime into the module: loading it takes a few ms and none of numba's
+start values; the default model's trajectory tangent and its complex-step propagation and outputs
+through the exact kinematics) into one CPython extension module by numba's ahead-of-time compiler
+(numba.pycc, which links numba's runtime into the module: loading it takes a few ms and none of numba's
 initialisation). The same numba functions, the same signatures the JIT compiled, the host's CPU
 and ISA features: the numbers are the JIT's (tests/test_aot.py). A record beside the module holds
 its SHA-256 (an altered or truncated file is never loaded) and each twin's signature: a twin does
@@ -18,7 +18,7 @@ anything else to the JIT.
 
 Threads. numba.pycc compiles its exports with default flags, whose wrappers hold the GIL; the
 build compiles them as the JIT's nogil kernels are, releasing it around the call (the record says
-so: `releases_gil`). numba.pycc has no parallel target either: the two parallel kernels (numba
+so: `releases_gil`). numba.pycc has no parallel target either: the parallel kernels (numba
 prange over independent batch members, or tasks) are compiled serially, and `run` divides their
 work (SPLITS) into kernel_threads() parts that run at once, one in the calling thread, the others
 in a small pool: the same iterations, the JIT's numbers bit for bit, about its speed (a pass of the
@@ -55,9 +55,16 @@ KERNELS: tuple[tuple[str, str], ...] = (
     ("station.model.equations", "imu_dcm"),
     ("station.model.propagate", "_propagate3"),
     ("station.model.forcing", "observe_general"),
+    ("station.model.forcing_tangent", "propagate_general_tangent"),
+    ("station.model.forcing_tangent", "observe_general_tangent"),
 )
 """(module, function) of the kernels with an ahead-of-time twin: the four a linear-model fit runs,
-then the default model's propagation and outputs (the exact kinematics' complex step)."""
+then the default model's: its propagation and outputs in complex arithmetic (the outputs alone,
+and the complex step where the tangent does not serve) and its trajectory's and outputs' tangents
+(the sensitivities)."""
+
+DEFAULT_MODEL_KERNELS = frozenset(fn for _, fn in KERNELS[4:])
+"""The default model's kernels: where no fit by it ran before a build, the JIT serves them."""
 
 SPLITS: dict[str, tuple] = {
     # the ETD3 recursion's batch members: every per-member array sliced along its first axis
@@ -65,6 +72,8 @@ SPLITS: dict[str, tuple] = {
                     ("xs", "ws")),
     # the outputs' tasks lo..hi-1, written into y
     "observe_general": ("range", ("lo", "hi"), "y"),
+    # the outputs' and their tangent's tasks (chunks of samples) lo..hi-1, written into y and Ty
+    "observe_general_tangent": ("range", ("lo", "hi"), ("y", "Ty")),
 }
 """The parallel kernels (numba prange) whose twin, compiled serially, runs in parts at once in
 threads (`_in_parts`): how their work divides (the kernel's arguments by name) and what the
@@ -214,7 +223,7 @@ def build(directory: Path | None = None) -> Path:
     for mod, fn in KERNELS:
         disp = getattr(importlib.import_module(mod), fn)
         if not disp.signatures:
-            if fn in SPLITS:
+            if fn in DEFAULT_MODEL_KERNELS:
                 continue   # the default model's kernels, where no fit by it ran: the JIT serves them
             raise BuildError(f"kernel {fn} is not compiled yet (run a linear fit first)")
         for k, sig in enumerate(disp.signatures):   # every signature the JIT compiled: fn__0, fn__1, ...

@@ -201,11 +201,12 @@ def _fresh(args: tuple) -> tuple:
 
 @pytest.fixture(scope="module")
 def parallel_calls(module_path) -> dict:
-    """The arguments of the default model's propagation and outputs kernels in a short fit of it
-    ({kernel name: (dispatcher, arguments)}, copies taken before the call)."""
+    """The arguments of the default model's kernels in a short fit of it ({kernel name:
+    (dispatcher, arguments)}, copies taken before the call): its trajectory tangent and outputs,
+    and, in a second fit with the tangent turned off, its complex-step propagation and outputs."""
     from station.estimation import FitOptions, fit
     from station.io.presets import simulate_preset
-    from station.model import extended, propagate
+    from station.model import extended, forcing_tangent, propagate
     rig, series = simulate_preset("beaver", 10.0, seed=2, physics="exact")
     calls = {}
     original = _aot.run
@@ -217,11 +218,14 @@ def parallel_calls(module_path) -> dict:
     mp = pytest.MonkeyPatch()
     mp.setattr(propagate, "_run", spy)
     mp.setattr(extended, "_run", spy)
+    mp.setattr(forcing_tangent, "_run", spy)
     try:
+        fit(series, rig, model=DEFAULT, options=FitOptions(max_iterations=1))
+        mp.setattr(extended.ExtendedModel, "_tangent_ready", lambda self, *a: False)
         fit(series, rig, model=DEFAULT, options=FitOptions(max_iterations=1))
     finally:
         mp.undo()
-    assert set(calls) >= set(_aot.SPLITS)
+    assert set(calls) >= set(_aot.SPLITS) | _aot.DEFAULT_MODEL_KERNELS
     return calls
 
 
@@ -248,6 +252,20 @@ def test_a_parallel_kernel_s_twin_in_parts_gives_the_jit_s_numbers(parallel_call
         if isinstance(a, np.ndarray):
             assert np.array_equal(a, b)
     assert len(_aot._parts(name, args, parts)) == min(parts, len(_aot._parts(name, args, 10 ** 6)))
+
+
+def test_the_trajectory_tangent_s_twin_gives_the_jit_s_numbers(parallel_calls):
+    """The default model's sensitivities' serial kernel: its twin, bit for bit the JIT's."""
+    twins = _aot.load()
+    assert twins is not None and twins.get("propagate_general_tangent")
+    dispatcher, args = parallel_calls["propagate_general_tangent"]
+    expected = dispatcher(*_fresh(args))
+    got_args = _fresh(args)
+    assert any(_aot._matches(got_args, desc) for _, desc in twins["propagate_general_tangent"])   # the twin runs
+    got = _aot.run(dispatcher, *got_args)
+    assert len(got) == len(expected) == 4
+    for a, b in zip(got, expected):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_the_twins_release_the_gil_while_they_run(parallel_calls):

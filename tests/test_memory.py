@@ -127,9 +127,12 @@ def test_outputs_in_pieces_on_a_grid_finer_than_the_samples(swing):
     assert np.array_equal(np.concatenate([y for _, _, y in pieces], axis=1), whole)
 
 
-def test_sensitivity_blocks_are_the_complex_step(evaluated, swing):
+def test_sensitivity_blocks_are_the_complex_step(evaluated, swing, monkeypatch):
+    """Where the record is taken in blocks (the trajectory's tangent turned off, as for a record
+    beyond its WHOLE_BYTES), the blocks are the complex step at once, bit for bit."""
     model, prob, ps, free, y0, S = evaluated
     rig, series = swing
+    monkeypatch.setattr(extended.ExtendedModel, "_tangent_ready", lambda self, *a: False)
     blocks = list(model.sensitivity_blocks(ps.values(), free, series.t, rig, prob.grid, block=101))
     assert len(blocks) == -(-len(series) // 101)
     y1, S1 = Variant.sensitivities(model, ps.values(), free, series.t, rig, prob.grid)

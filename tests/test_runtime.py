@@ -134,18 +134,20 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
     output and tangent kernels loaded in a new process, and the fit that follows runs no kernel
     that was not (every dispatcher's signatures are the same after the fit as before it). The
     kernels are those of the JIT with STATION_AOT=0, else their ahead-of-time twins (station._aot:
-    the linear model's tangent kernels and the default model's propagation and outputs), which
-    need no loading: their JIT dispatchers stay uncompiled."""
+    the linear model's tangent kernels and the default model's propagation and outputs, complex
+    and with their tangents), which need no loading: their JIT dispatchers stay uncompiled."""
     body = ("import numba, json\n"
             "from station.estimation import fit, load_kernels\n"
             "from station.io.presets import load_preset, preset_truth\n"
             "from station.simulation.exact import simulate_exact\n"
-            "from station.model import propagate, forcing, tangent, equations\n"
+            "from station.model import propagate, forcing, forcing_tangent, tangent, equations\n"
             "rig = load_preset('beaver')\n"
             "s = simulate_exact(rig, preset_truth('beaver'), {'arm-dynamics': None}, seed=1, seconds=10.0)\n"
             "model = 'linear+nonlinear-kinematics+arm-dynamics'\n"
             "kernels = {'_propagate3': propagate._propagate3, 'observe_general': forcing.observe_general,\n"
-            "           'propagate_tangent': tangent.propagate_tangent, 'observe_tangent': equations.observe_tangent}\n"
+            "           'propagate_tangent': tangent.propagate_tangent, 'observe_tangent': equations.observe_tangent,\n"
+            "           'propagate_general_tangent': forcing_tangent.propagate_general_tangent,\n"
+            "           'observe_general_tangent': forcing_tangent.observe_general_tangent}\n"
             "def sigs():\n"
             "    return {k: len(f.signatures) for k, f in kernels.items()}\n"
             "before = sigs()\n"

@@ -33,8 +33,14 @@ def _steps():
         held["rig"], held["series"] = simulate_preset("beaver", 8.0, seed=0, physics="exact")
 
     def default():
-        fit(held["series"], held["rig"], model="linear+nonlinear-kinematics+arm-dynamics",
-            options=FitOptions(max_iterations=1))
+        from ..model import get_variant
+        from ..model.contract import batch
+        name = "linear+nonlinear-kinematics+arm-dynamics"
+        fit(held["series"], held["rig"], model=name, options=FitOptions(max_iterations=1))
+        # its outputs alone in complex arithmetic: the complex-step kernels, which the diagnosis's
+        # timing hypotheses and long records take
+        model = get_variant(name)
+        model.outputs(batch(model.default_parameters(held["rig"]).values()), held["series"].t, held["rig"])
 
     def linear():
         fit(held["series"], held["rig"], model="linear", options=FitOptions(max_iterations=1))
@@ -43,7 +49,7 @@ def _steps():
         simulate_preset("beaver", 8.0, seed=0, physics="linear")
 
     return [("exact physics (the simulator)", exact),
-            ("the default model (complex-step sensitivities)", default),
+            ("the default model (trajectory-tangent sensitivities)", default),
             ("the linear model (tangent-linear sensitivities)", linear),
             ("linear physics (the simulator)", linear_physics)]
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..constants import INERTIA
 from ..model import get_variant
+from ..model.contract import batch
 from ..model.equations import INITIAL_STATE
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
@@ -98,7 +99,8 @@ def _undetermined(sol: Solution, ps: ParameterSet, names: tuple[str, ...],
 def load_kernels(rig: Rig, model: str) -> None:
     """Load the compiled kernels a fit of `model` runs (from the kernel cache; compiled if it is
     empty): one pass of its sensitivities and of the linear model's (the start values') over 5 s
-    of 20 Hz samples at the model's default parameter values, the outputs dropped. For a process
+    of 20 Hz samples at the model's default parameter values, and of the model's outputs alone, the
+    outputs dropped. For a process
     that fits later and must not pay the load then (the live fit process, while the first swing is
     recorded)."""
     t = np.arange(100) * 0.05
@@ -107,6 +109,8 @@ def load_kernels(rig: Rig, model: str) -> None:
         ps = variant.default_parameters(rig)
         for _ in variant.sensitivity_blocks(ps.values(), ps.free_names(), t, rig):
             pass
+        if name != "linear":   # its outputs alone (complex arithmetic: other kernels than its sensitivities')
+            variant.outputs(batch(ps.values()), t, rig)
 
 
 def fit(series: ImuSeries, rig: Rig, model: str = "linear", params: ParameterSet | None = None,

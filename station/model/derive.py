@@ -469,6 +469,102 @@ def _numba_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
     return "\n".join(lines) + "\n"
 
 
+def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
+                          outputs: Sequence[tuple[str, sp.Matrix]], doc: str) -> tuple[str, int]:
+    """The forward-mode tangent of `_numba_source`'s function: its values, number for number (the
+    same CSE and text), and along C directions the derivatives of every value, by the chain rule
+    through the CSE's temporaries, real arithmetic. Returns (source, rows of its work array).
+
+    Arguments: the inputs, then each input's tangent T<name> (its shape + (C,)), the outputs,
+    then each output's tangent T<name> (its shape + (C,)), then tw (rows, C): the temporaries'
+    tangents. Every partial derivative is a scalar computed once (shared by CSE with the values,
+    sin and cos of one angle by one another), then each tangent is one loop along the C columns.
+    """
+    exprs = [e for _, mat in outputs for e in mat]
+    replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t_"), optimizations="basic")
+    value_src = _numba_source(name, inputs, outputs, doc).splitlines()
+    # the value lines, as _numba_source writes them (after its decorator, def and docstring)
+    body = value_src[3:]
+    t_row = {sym: k for k, (sym, _) in enumerate(replacements)}
+    known = {e: sym for sym, e in replacements}
+    # partial derivatives of each temporary and output, in terms of the temporaries where they are one
+    in_tan = {}
+    for arg, syms in inputs:
+        for k, sym in enumerate(syms):
+            in_tan[sym] = f"T{arg}[{k}, c]"
+
+    def tangent_ref(sym):
+        return in_tan[sym] if sym in in_tan else f"tw[{t_row[sym]}, c]"
+
+    def partials(e):
+        out = []
+        for f in sorted(e.free_symbols, key=lambda s: s.name):
+            if f not in in_tan and f not in t_row:
+                continue
+            pd = sp.diff(e, f)
+            pd = pd.xreplace(known)
+            if pd != 0:
+                out.append((f, pd))
+        return out
+
+    targets = [(f"tw[{t_row[sym]}, c]", e) for sym, e in replacements]
+    it = iter(reduced)
+    for out, mat in outputs:
+        for i in range(mat.rows):
+            for j in range(mat.cols):
+                idx = f"{i}, {j}" if mat.cols > 1 else f"{i}"
+                targets.append((f"T{out}[{idx}, c]", next(it)))
+    parts = [partials(e) for _, e in targets]
+    flat = [pd for ps in parts for _, pd in ps]
+    extra, flat_reduced = sp.cse(flat, symbols=sp.numbered_symbols("u_"), optimizations="basic")
+    printer = sp.printing.pycode
+
+    def code(e):
+        text = printer(e).replace("math.", "np.")
+        for f in ("sin", "cos", "sqrt", "asin", "atan"):
+            text = text.replace(f"np.{f}(", f"c{f}(")
+        return text
+
+    lines = list(body)
+    for sym, e in extra:
+        lines.append(f"    {sym} = {code(e)}")
+    fr = iter(flat_reduced)
+    pd_names = []
+    n_pd = 0
+    for ps in parts:
+        names = []
+        for f, _ in ps:
+            pd = next(fr)
+            if pd.is_Number or pd.is_Symbol:
+                names.append(code(pd))
+            else:
+                nm = f"v_{n_pd}"
+                n_pd += 1
+                lines.append(f"    {nm} = {code(pd)}")
+                names.append(nm)
+        pd_names.append(names)
+    lines.append("    nc = tw.shape[1]")
+    for (target, _), ps, names in zip(targets, parts, pd_names):
+        terms = []
+        for (f, _), nm in zip(ps, names):
+            ref = tangent_ref(f)
+            if nm == "1":
+                terms.append(ref)
+            elif nm == "-1":
+                terms.append(f"-{ref}")
+            else:
+                terms.append(f"{nm}*{ref}")
+        rhs = " + ".join(terms) if terms else "0.0"
+        lines.append(f"    for c in range(nc):\n        {target} = {rhs}")
+    args = ([n for n, _ in inputs] + [f"T{n}" for n, _ in inputs] + [n for n, _ in outputs]
+            + [f"T{n}" for n, _ in outputs] + ["tw"])
+    head = ["@numba.njit(cache=True, nogil=True)",
+            f"def {name}_tangent({', '.join(args)}):",
+            f'    """{doc} With the tangents T<name> (shape + (C,)) of the inputs, the outputs\' tangents;'
+            f' tw ({max(len(replacements), 1)}, C): work."""']
+    return "\n".join(head + lines) + "\n", max(len(replacements), 1)
+
+
 @dataclass(frozen=True)
 class BodyKinematics:
     """What the exact dynamics need of the rig's kinematics, exact, as functions of x, x'.
@@ -545,7 +641,17 @@ def generated_exact_source(kb: BodyKinematics) -> str:
     dep = _numba_source(
         "exact_dependent", [("q", q), pars], [("out", sp.Matrix(kb.dependent))],
         "out (2) = (R [m], phi [rad]) of q = [sigma, tau, psi, theta] [rad]: the arm constraints solved exactly.")
-    return head + kin + "\n\n" + dep
+    kin_t, kin_rows = _numba_tangent_source(
+        "exact_kinematics", [("x", X_SYMBOLS), ("xd", XD_SYMBOLS), pars],
+        [("O", kb.O), ("JO", kb.JO), ("dJO", kb.dJO), ("RIB", kb.R), ("Jw", kb.Jw), ("dJw", kb.dJw)],
+        "exact_kinematics, and its tangent.")
+    dep_t, dep_rows = _numba_tangent_source(
+        "exact_dependent", [("q", q), pars], [("out", sp.Matrix(kb.dependent))], "exact_dependent, and its tangent.")
+    rows = (f"KINEMATICS_TANGENT_ROWS = {kin_rows}\n"
+            '"""Rows of exact_kinematics_tangent\'s work array tw."""\n'
+            f"DEPENDENT_TANGENT_ROWS = {dep_rows}\n"
+            '"""Rows of exact_dependent_tangent\'s work array tw."""\n\n\n')
+    return head + rows + kin + "\n\n" + dep + "\n\n" + kin_t + "\n\n" + dep_t
 
 
 # --------------------------------------------------------------------------- code generation

@@ -26,9 +26,9 @@ from ..constants import G0
 from ..errors import StationError
 from ..params import Parameter, ParameterSet
 from ..rig import Rig
-from . import forcing
-from .contract import MEMBER_BYTES, STEP_BYTES, batch, complex_step_batch
-from .equations import DAMPING, DYNAMICS, STRUCTURE, observe
+from . import forcing, forcing_tangent
+from .contract import MEMBER_BYTES, STEP_BYTES, Variant, batch, complex_step_batch
+from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STRUCTURE, observe
 from .exact import TAU_EPS, arm_ratios
 from .linear import LinearModel
 from .propagate import Grid, propagate
@@ -238,12 +238,81 @@ class ExtendedModel(LinearModel):
     def start_model(self) -> LinearModel:
         return LinearModel()
 
+    def _tangent_ready(self, values, free, t, grid: Grid) -> bool:
+        """Whether `sensitivities` takes the trajectory's tangent (station.model.forcing_tangent):
+        the model has the extensions' forces, no timing extension, samples on the grid's nodes, and
+        the tangent of the whole record within the linear model's WHOLE_BYTES."""
+        forces = self._forcing or "R_o" in values or "arm_mass" in values
+        return (self._general and forces and not self._timing and self._tangent_path(len(free), t.size)
+                and grid.nodes(t) is not None)
+
+    def _tangent_sensitivities(self, values, free, t, rig, grid: Grid):
+        """y0 (N, 6) and S (len(free), N, 6) in real arithmetic: the trajectory and its tangent along
+        the parameters that shape it (forcing_tangent.trajectory_tangent), then the outputs and their
+        tangent along every free parameter (forcing_tangent.observe_general_tangent). The member's
+        own quantities' derivatives (eq. (3)'s A and M^-1, the IMU's orientation, the coefficient
+        vector g, ...) by complex step through `_setup` (exact, and no trajectory in it)."""
+        free = list(free)
+        dyn = set(self.dynamics_names(values))
+        prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
+        xs, ws, dxs, dws = forcing_tangent.trajectory_tangent(self, values, prop, rig, grid)
+        node = grid.nodes(t)
+        if node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
+            sl = slice(int(node[0]), int(node[0]) + node.size)
+            xs, ws, dxs, dws = xs[sl], ws[sl], dxs[sl], dws[sl]
+        else:
+            xs, ws, dxs, dws = xs[node], ws[node], dxs[node], dws[node]
+        n = len(free)
+        cols = [free.index(k) for k in prop]
+        Txs = np.zeros((t.size, 8, n))
+        Tws = np.zeros((t.size, 4, n))
+        Txs[:, :, cols] = dxs
+        Tws[:, :, cols] = dws
+        del dxs, dws
+        v, h = complex_step_batch(values, free)
+        sy, R_o, gx = self._setup(v, rig)
+        c = np.ascontiguousarray
+
+        def nominal(a):
+            return c(np.real(a[0]))
+
+        def tangent(a):   # the column axis last
+            return c(np.moveaxis(np.imag(a[1:]) / h.reshape((-1,) + (1,) * (a.ndim - 1)), 0, -1))
+
+        pos = np.stack([v["x_M"], v["y_M"], v["z_M"]], -1)
+        bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
+        R_l = np.broadcast_to(v["R_l"], (n + 1,))
+        c_mb = self.dcm(v, rig)
+        y = np.empty((t.size, 6))
+        Ty = np.empty((6, n, t.size))
+        _run(forcing_tangent.observe_general_tangent, c(xs), c(ws), Txs, Tws, nominal(sy.A), tangent(sy.A),
+             nominal(sy.Minv), tangent(sy.Minv), nominal(pos), tangent(pos), float(R_l[0].real), tangent(R_l),
+             nominal(c_mb), tangent(c_mb), nominal(bias), tangent(bias), float(R_o[0].real), tangent(R_o), G0,
+             nominal(gx), tangent(gx), y, Ty, 0, forcing_tangent.output_tasks(t.size))
+        S = np.moveaxis(Ty, 0, 2)   # (n, N, 6), a view of the channel-first array (as the linear tangent's)
+        if self._output:
+            # the output extensions' maps (complex-step safe) on y + i h S, member by member
+            yc = np.empty((n + 1, t.size, 6), dtype=np.complex128)
+            yc[:] = y
+            yc[1:] += 1j * h[:, None, None] * S
+            for ext in self._output:
+                yc = ext.scale_outputs(v, yc, bias)
+            return np.real(yc[0]).copy(), np.imag(yc[1:]) / h[:, None, None]
+        return y, S
+
     def sensitivities(self, values, free, t, rig, grid=None):
-        """The contract's complex step (station.model.contract), a group of members at a time (STEP_BYTES):
-        outputs y0 (N, 6) and S (len(free), N, 6), S[k] = Im y(p + i h_k e_k) / h_k."""
+        """Outputs y0 (N, 6) and S (len(free), N, 6), S[k] = dy0 / d free[k]: by the trajectory's
+        tangent where `_tangent_ready`, else the contract's complex step (station.model.contract), a
+        group of members at a time (STEP_BYTES), S[k] = Im y(p + i h_k e_k) / h_k."""
         if not self._general:
             return super().sensitivities(values, free, t, rig, grid)
         grid = grid or Grid.for_times(t)
+        if self._tangent_ready(values, free, t, grid):
+            return self._tangent_sensitivities(values, free, t, rig, grid)
+        return self._complex_step_sensitivities(values, free, t, rig, grid)
+
+    def _complex_step_sensitivities(self, values, free, t, rig, grid: Grid):
+        """`sensitivities` by the contract's complex step, a group of members at a time (STEP_BYTES)."""
         v, h = complex_step_batch(values, list(free))
         S = np.empty((len(free), t.size, 6))
         y0 = None
@@ -262,10 +331,16 @@ class ExtendedModel(LinearModel):
         return not self._general and super().concurrent_sensitivities(n_free, n_samples)
 
     def sensitivity_blocks(self, values, free, t, rig, grid=None, block=None):
-        """The contract's complex step a block of samples at a time (LinearModel.output_blocks), STEP_BYTES
-        of temporaries per block; a variant with status-only extensions as the linear model."""
+        """`sensitivities` a block of samples at a time: by the trajectory's tangent at once where
+        `_tangent_ready` (a 30 s swing's by far), else the contract's complex step a block at a time
+        (LinearModel.output_blocks), STEP_BYTES of temporaries per block, so that no array spans a
+        long record; a variant with status-only extensions as the linear model."""
         if not self._general:
             yield from super().sensitivity_blocks(values, free, t, rig, grid, block)
+            return
+        grid = grid or Grid.for_times(t)
+        if self._tangent_ready(values, free, t, grid):
+            yield from Variant.sensitivity_blocks(self, values, free, t, rig, grid, block)
             return
         yield from self._complex_step_blocks(values, free, t, rig, grid or Grid.for_times(t), block, STEP_BYTES)
 

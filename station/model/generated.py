@@ -15,7 +15,7 @@ Scalar = float | complex | np.ndarray
 """Arguments may be complex (the estimator takes complex-step derivatives through these), and
 arrays (B,) of a batch: the results are then (B, rows, cols)."""
 
-SOURCE_HASH = "70e52bbb5f761ffeab81577a05e566ff86689ec54b5f812c687aa87acb223f62"
+SOURCE_HASH = "d47ac19cd1cfd459c1cc0c6eb72220e10a195f97e988ec7faa21ba2989586362"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'

@@ -13,8 +13,14 @@ import numpy as np
 
 from .complexstep import casin, catan, ccos, csin, csqrt
 
-SOURCE_HASH = "70e52bbb5f761ffeab81577a05e566ff86689ec54b5f812c687aa87acb223f62"
+SOURCE_HASH = "d47ac19cd1cfd459c1cc0c6eb72220e10a195f97e988ec7faa21ba2989586362"
 """SHA-256 of station/model/derive.py when this file was generated."""
+
+
+KINEMATICS_TANGENT_ROWS = 30
+"""Rows of exact_kinematics_tangent's work array tw."""
+DEPENDENT_TANGENT_ROWS = 10
+"""Rows of exact_dependent_tangent's work array tw."""
 
 
 @numba.njit(cache=True)
@@ -141,3 +147,398 @@ def exact_dependent(q, p, out):
     t_9 = casin(t_4/csqrt(t_5**2 + t_8**2)) - catan(t_5/t_8)
     out[0] = -R_o + csqrt(R_o**2 - 2*d**2*(-t_0*ccos(t_9) + t_7*csin(t_9) + 1))
     out[1] = -t_9
+
+
+@numba.njit(cache=True, nogil=True)
+def exact_kinematics_tangent(x, xd, p, Tx, Txd, Tp, O, JO, dJO, RIB, Jw, dJw, TO, TJO, TdJO, TRIB, TJw, TdJw, tw):
+    """exact_kinematics, and its tangent. With the tangents T<name> (shape + (C,)) of the inputs, the outputs' tangents; tw (30, C): work."""
+    R = x[0]
+    sigma = x[1]
+    tau = x[2]
+    psi = x[3]
+    theta = x[4]
+    phi = x[5]
+    R_d = xd[0]
+    sigma_d = xd[1]
+    tau_d = xd[2]
+    psi_d = xd[3]
+    theta_d = xd[4]
+    phi_d = xd[5]
+    R_o = p[0]
+    d = p[1]
+    t_0 = csin(sigma)
+    t_1 = R + R_o
+    t_2 = t_0*t_1
+    t_3 = csin(tau)
+    t_4 = ccos(sigma)
+    t_5 = t_1*t_4
+    t_6 = t_3*t_5
+    t_7 = -t_6
+    t_8 = ccos(tau)
+    t_9 = t_5*t_8
+    t_10 = t_3*t_4
+    t_11 = t_2*t_3
+    t_12 = t_4*t_8
+    t_13 = t_2*t_8
+    t_14 = t_0*t_3
+    t_15 = t_0*t_8
+    t_16 = ccos(psi)
+    t_17 = ccos(theta)
+    t_18 = csin(psi)
+    t_19 = ccos(phi)
+    t_20 = csin(theta)
+    t_21 = csin(phi)
+    t_22 = t_16*t_21
+    t_23 = t_18*t_21
+    t_24 = t_16*t_19
+    t_25 = -t_20
+    t_26 = t_17*t_21
+    t_27 = t_17*t_19
+    t_28 = psi_d*theta_d
+    t_29 = t_21*theta_d
+    O[0] = t_2
+    O[1] = t_7
+    O[2] = t_9
+    JO[0, 0] = t_0
+    JO[0, 1] = t_5
+    JO[0, 2] = 0
+    JO[0, 3] = 0
+    JO[0, 4] = 0
+    JO[0, 5] = 0
+    JO[1, 0] = -t_10
+    JO[1, 1] = t_11
+    JO[1, 2] = -t_9
+    JO[1, 3] = 0
+    JO[1, 4] = 0
+    JO[1, 5] = 0
+    JO[2, 0] = t_12
+    JO[2, 1] = -t_13
+    JO[2, 2] = t_7
+    JO[2, 3] = 0
+    JO[2, 4] = 0
+    JO[2, 5] = 0
+    dJO[0] = sigma_d*(2*R_d*t_4 - sigma_d*t_2)
+    dJO[1] = R_d*(sigma_d*t_14 - t_12*tau_d) + sigma_d*(R_d*t_14 + sigma_d*t_6 + t_13*tau_d) + tau_d*(-R_d*t_12 + sigma_d*t_13 + t_6*tau_d)
+    dJO[2] = -R_d*(sigma_d*t_15 + t_10*tau_d) - sigma_d*(R_d*t_15 + sigma_d*t_9 - t_11*tau_d) - tau_d*(R_d*t_10 - sigma_d*t_11 + t_9*tau_d)
+    RIB[0, 0] = t_16*t_17
+    RIB[0, 1] = -t_18*t_19 + t_20*t_22
+    RIB[0, 2] = t_20*t_24 + t_23
+    RIB[1, 0] = t_17*t_18
+    RIB[1, 1] = t_20*t_23 + t_24
+    RIB[1, 2] = t_18*t_19*t_20 - t_22
+    RIB[2, 0] = t_25
+    RIB[2, 1] = t_26
+    RIB[2, 2] = t_27
+    Jw[0, 0] = 0
+    Jw[0, 1] = 0
+    Jw[0, 2] = 0
+    Jw[0, 3] = t_25
+    Jw[0, 4] = 0
+    Jw[0, 5] = 1
+    Jw[1, 0] = 0
+    Jw[1, 1] = 0
+    Jw[1, 2] = 0
+    Jw[1, 3] = t_26
+    Jw[1, 4] = t_19
+    Jw[1, 5] = 0
+    Jw[2, 0] = 0
+    Jw[2, 1] = 0
+    Jw[2, 2] = 0
+    Jw[2, 3] = t_27
+    Jw[2, 4] = -t_21
+    Jw[2, 5] = 0
+    dJw[0] = -t_17*t_28
+    dJw[1] = phi_d*(psi_d*t_27 - t_29) - psi_d*t_20*t_29
+    dJw[2] = -phi_d*psi_d*t_26 - phi_d*t_19*theta_d - t_19*t_20*t_28
+    u_0 = -t_18
+    u_1 = 2*sigma_d
+    u_2 = sigma_d**2
+    u_3 = R_d*u_1
+    u_4 = -2*R_d*tau_d
+    u_5 = tau_d*u_1
+    u_6 = tau_d**2 + u_2
+    u_7 = t_19*t_20
+    u_8 = phi_d*psi_d
+    v_0 = -t_0
+    v_1 = -t_3
+    v_2 = -t_20
+    v_3 = -t_21
+    v_4 = t_4*u_1
+    v_5 = 2*(R_d*t_4 - sigma_d*t_2)
+    v_6 = -u_2
+    v_7 = 2*(sigma_d*t_14 - t_12*tau_d)
+    v_8 = 2*(R_d*t_14 + sigma_d*t_6 + t_13*tau_d)
+    v_9 = 2*(-R_d*t_12 + sigma_d*t_13 + t_6*tau_d)
+    v_10 = -2*(sigma_d*t_15 + t_10*tau_d)
+    v_11 = 2*(-R_d*t_15 - sigma_d*t_9 + t_11*tau_d)
+    v_12 = -u_3
+    v_13 = -u_6
+    v_14 = 2*(-R_d*t_10 + sigma_d*t_11 - t_9*tau_d)
+    v_15 = -t_19
+    v_16 = t_18*t_20
+    v_17 = t_18*t_19
+    v_18 = -t_28
+    v_19 = -t_17
+    v_20 = psi_d*t_27 - t_29
+    v_21 = phi_d*t_27 - t_20*t_29
+    v_22 = -psi_d*t_29
+    v_23 = -phi_d - psi_d*t_20
+    v_24 = -psi_d*t_26 - t_19*theta_d
+    v_25 = -phi_d*t_26
+    v_26 = -phi_d*theta_d - t_20*t_28
+    v_27 = -t_19*t_28
+    v_28 = -u_8
+    v_29 = -u_7
+    v_30 = -phi_d*t_19
+    nc = tw.shape[1]
+    for c in range(nc):
+        tw[0, c] = t_4*Tx[1, c]
+    for c in range(nc):
+        tw[1, c] = Tx[0, c] + Tp[0, c]
+    for c in range(nc):
+        tw[2, c] = t_1*tw[0, c] + t_0*tw[1, c]
+    for c in range(nc):
+        tw[3, c] = t_8*Tx[2, c]
+    for c in range(nc):
+        tw[4, c] = v_0*Tx[1, c]
+    for c in range(nc):
+        tw[5, c] = t_4*tw[1, c] + t_1*tw[4, c]
+    for c in range(nc):
+        tw[6, c] = t_5*tw[3, c] + t_3*tw[5, c]
+    for c in range(nc):
+        tw[7, c] = -tw[6, c]
+    for c in range(nc):
+        tw[8, c] = v_1*Tx[2, c]
+    for c in range(nc):
+        tw[9, c] = t_8*tw[5, c] + t_5*tw[8, c]
+    for c in range(nc):
+        tw[10, c] = t_4*tw[3, c] + t_3*tw[4, c]
+    for c in range(nc):
+        tw[11, c] = t_3*tw[2, c] + t_2*tw[3, c]
+    for c in range(nc):
+        tw[12, c] = t_8*tw[4, c] + t_4*tw[8, c]
+    for c in range(nc):
+        tw[13, c] = t_8*tw[2, c] + t_2*tw[8, c]
+    for c in range(nc):
+        tw[14, c] = t_3*tw[0, c] + t_0*tw[3, c]
+    for c in range(nc):
+        tw[15, c] = t_8*tw[0, c] + t_0*tw[8, c]
+    for c in range(nc):
+        tw[16, c] = u_0*Tx[3, c]
+    for c in range(nc):
+        tw[17, c] = v_2*Tx[4, c]
+    for c in range(nc):
+        tw[18, c] = t_16*Tx[3, c]
+    for c in range(nc):
+        tw[19, c] = v_3*Tx[5, c]
+    for c in range(nc):
+        tw[20, c] = t_17*Tx[4, c]
+    for c in range(nc):
+        tw[21, c] = t_19*Tx[5, c]
+    for c in range(nc):
+        tw[22, c] = t_21*tw[16, c] + t_16*tw[21, c]
+    for c in range(nc):
+        tw[23, c] = t_21*tw[18, c] + t_18*tw[21, c]
+    for c in range(nc):
+        tw[24, c] = t_19*tw[16, c] + t_16*tw[19, c]
+    for c in range(nc):
+        tw[25, c] = -tw[20, c]
+    for c in range(nc):
+        tw[26, c] = t_21*tw[17, c] + t_17*tw[21, c]
+    for c in range(nc):
+        tw[27, c] = t_19*tw[17, c] + t_17*tw[19, c]
+    for c in range(nc):
+        tw[28, c] = theta_d*Txd[3, c] + psi_d*Txd[4, c]
+    for c in range(nc):
+        tw[29, c] = theta_d*tw[21, c] + t_21*Txd[4, c]
+    for c in range(nc):
+        TO[0, c] = tw[2, c]
+    for c in range(nc):
+        TO[1, c] = tw[7, c]
+    for c in range(nc):
+        TO[2, c] = tw[9, c]
+    for c in range(nc):
+        TJO[0, 0, c] = tw[0, c]
+    for c in range(nc):
+        TJO[0, 1, c] = tw[5, c]
+    for c in range(nc):
+        TJO[0, 2, c] = 0.0
+    for c in range(nc):
+        TJO[0, 3, c] = 0.0
+    for c in range(nc):
+        TJO[0, 4, c] = 0.0
+    for c in range(nc):
+        TJO[0, 5, c] = 0.0
+    for c in range(nc):
+        TJO[1, 0, c] = -tw[10, c]
+    for c in range(nc):
+        TJO[1, 1, c] = tw[11, c]
+    for c in range(nc):
+        TJO[1, 2, c] = -tw[9, c]
+    for c in range(nc):
+        TJO[1, 3, c] = 0.0
+    for c in range(nc):
+        TJO[1, 4, c] = 0.0
+    for c in range(nc):
+        TJO[1, 5, c] = 0.0
+    for c in range(nc):
+        TJO[2, 0, c] = tw[12, c]
+    for c in range(nc):
+        TJO[2, 1, c] = -tw[13, c]
+    for c in range(nc):
+        TJO[2, 2, c] = tw[7, c]
+    for c in range(nc):
+        TJO[2, 3, c] = 0.0
+    for c in range(nc):
+        TJO[2, 4, c] = 0.0
+    for c in range(nc):
+        TJO[2, 5, c] = 0.0
+    for c in range(nc):
+        TdJO[0, c] = v_4*Txd[0, c] + v_5*Txd[1, c] + v_6*tw[2, c] + u_3*tw[4, c]
+    for c in range(nc):
+        TdJO[1, c] = v_7*Txd[0, c] + v_8*Txd[1, c] + u_4*tw[12, c] + u_5*tw[13, c] + u_3*tw[14, c] + u_6*tw[6, c] + v_9*Txd[2, c]
+    for c in range(nc):
+        TdJO[2, c] = v_10*Txd[0, c] + v_11*Txd[1, c] + u_4*tw[10, c] + u_5*tw[11, c] + v_12*tw[15, c] + v_13*tw[9, c] + v_14*Txd[2, c]
+    for c in range(nc):
+        TRIB[0, 0, c] = t_17*tw[16, c] + t_16*tw[17, c]
+    for c in range(nc):
+        TRIB[0, 1, c] = v_15*tw[18, c] + u_0*tw[19, c] + t_22*tw[20, c] + t_20*tw[22, c]
+    for c in range(nc):
+        TRIB[0, 2, c] = t_24*tw[20, c] + tw[23, c] + t_20*tw[24, c]
+    for c in range(nc):
+        TRIB[1, 0, c] = t_18*tw[17, c] + t_17*tw[18, c]
+    for c in range(nc):
+        TRIB[1, 1, c] = t_23*tw[20, c] + t_20*tw[23, c] + tw[24, c]
+    for c in range(nc):
+        TRIB[1, 2, c] = u_7*tw[18, c] + v_16*tw[19, c] + v_17*tw[20, c] + -tw[22, c]
+    for c in range(nc):
+        TRIB[2, 0, c] = tw[25, c]
+    for c in range(nc):
+        TRIB[2, 1, c] = tw[26, c]
+    for c in range(nc):
+        TRIB[2, 2, c] = tw[27, c]
+    for c in range(nc):
+        TJw[0, 0, c] = 0.0
+    for c in range(nc):
+        TJw[0, 1, c] = 0.0
+    for c in range(nc):
+        TJw[0, 2, c] = 0.0
+    for c in range(nc):
+        TJw[0, 3, c] = tw[25, c]
+    for c in range(nc):
+        TJw[0, 4, c] = 0.0
+    for c in range(nc):
+        TJw[0, 5, c] = 0.0
+    for c in range(nc):
+        TJw[1, 0, c] = 0.0
+    for c in range(nc):
+        TJw[1, 1, c] = 0.0
+    for c in range(nc):
+        TJw[1, 2, c] = 0.0
+    for c in range(nc):
+        TJw[1, 3, c] = tw[26, c]
+    for c in range(nc):
+        TJw[1, 4, c] = tw[19, c]
+    for c in range(nc):
+        TJw[1, 5, c] = 0.0
+    for c in range(nc):
+        TJw[2, 0, c] = 0.0
+    for c in range(nc):
+        TJw[2, 1, c] = 0.0
+    for c in range(nc):
+        TJw[2, 2, c] = 0.0
+    for c in range(nc):
+        TJw[2, 3, c] = tw[27, c]
+    for c in range(nc):
+        TJw[2, 4, c] = -tw[21, c]
+    for c in range(nc):
+        TJw[2, 5, c] = 0.0
+    for c in range(nc):
+        TdJw[0, c] = v_18*tw[17, c] + v_19*tw[28, c]
+    for c in range(nc):
+        TdJw[1, c] = v_20*Txd[5, c] + v_21*Txd[3, c] + v_22*tw[20, c] + u_8*tw[27, c] + v_23*tw[29, c]
+    for c in range(nc):
+        TdJw[2, c] = v_24*Txd[5, c] + v_25*Txd[3, c] + v_26*tw[19, c] + v_27*tw[20, c] + v_28*tw[26, c] + v_29*tw[28, c] + v_30*Txd[4, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def exact_dependent_tangent(q, p, Tq, Tp, out, Tout, tw):
+    """exact_dependent, and its tangent. With the tangents T<name> (shape + (C,)) of the inputs, the outputs' tangents; tw (10, C): work."""
+    sigma = q[0]
+    tau = q[1]
+    psi = q[2]
+    theta = q[3]
+    R_o = p[0]
+    d = p[1]
+    t_0 = ccos(psi)
+    t_1 = csin(psi)
+    t_2 = csin(sigma)
+    t_3 = ccos(sigma)
+    t_4 = t_3*csin(tau)
+    t_5 = t_0*t_4 + t_1*t_2
+    t_6 = csin(theta)
+    t_7 = t_1*t_6
+    t_8 = t_0*t_2*t_6 + t_3*ccos(tau)*ccos(theta) - t_4*t_7
+    t_9 = casin(t_4/csqrt(t_5**2 + t_8**2)) - catan(t_5/t_8)
+    out[0] = -R_o + csqrt(R_o**2 - 2*d**2*(-t_0*ccos(t_9) + t_7*csin(t_9) + 1))
+    out[1] = -t_9
+    u_0 = csin(tau)
+    u_1 = ccos(tau)
+    u_2 = t_3*u_1
+    u_3 = ccos(theta)
+    u_4 = t_5**2
+    u_5 = t_8**2
+    u_6 = u_4 + u_5
+    u_7 = 1/csqrt(-t_4**2/u_6 + 1)
+    u_8 = 1/u_5
+    u_9 = 1/(u_4*u_8 + 1)
+    u_10 = t_4*u_7/u_6**(3/2)
+    u_11 = d**2
+    u_12 = csin(t_9)
+    u_13 = ccos(t_9)
+    u_14 = -2*t_0*u_13 + 2*t_7*u_12 + 2
+    u_15 = 1/csqrt(R_o**2 - u_11*u_14)
+    u_16 = u_11*u_15
+    v_0 = -t_1
+    v_1 = -t_2
+    v_2 = t_2*t_6
+    v_3 = t_0*t_6
+    v_4 = u_1*u_3
+    v_5 = -t_7
+    v_6 = t_0*t_2
+    v_7 = -t_4
+    v_8 = -t_3*u_0*u_3
+    v_9 = -t_6*u_2
+    v_10 = u_7/csqrt(u_6)
+    v_11 = -t_5*u_10 - u_9/t_8
+    v_12 = t_5*u_8*u_9 - t_8*u_10
+    v_13 = R_o*u_15 - 1
+    v_14 = -d*u_14*u_15
+    v_15 = u_13*u_16
+    v_16 = -u_12*u_16
+    v_17 = -u_16*(t_0*u_12 + t_7*u_13)
+    nc = tw.shape[1]
+    for c in range(nc):
+        tw[0, c] = v_0*Tq[2, c]
+    for c in range(nc):
+        tw[1, c] = t_0*Tq[2, c]
+    for c in range(nc):
+        tw[2, c] = t_3*Tq[0, c]
+    for c in range(nc):
+        tw[3, c] = v_1*Tq[0, c]
+    for c in range(nc):
+        tw[4, c] = u_0*tw[3, c] + u_2*Tq[1, c]
+    for c in range(nc):
+        tw[5, c] = t_4*tw[0, c] + t_2*tw[1, c] + t_1*tw[2, c] + t_0*tw[4, c]
+    for c in range(nc):
+        tw[6, c] = u_3*Tq[3, c]
+    for c in range(nc):
+        tw[7, c] = t_6*tw[1, c] + t_1*tw[6, c]
+    for c in range(nc):
+        tw[8, c] = v_2*tw[0, c] + v_3*tw[2, c] + v_4*tw[3, c] + v_5*tw[4, c] + v_6*tw[6, c] + v_7*tw[7, c] + v_8*Tq[1, c] + v_9*Tq[3, c]
+    for c in range(nc):
+        tw[9, c] = v_10*tw[4, c] + v_11*tw[5, c] + v_12*tw[8, c]
+    for c in range(nc):
+        Tout[0, c] = v_13*Tp[0, c] + v_14*Tp[1, c] + v_15*tw[0, c] + v_16*tw[7, c] + v_17*tw[9, c]
+    for c in range(nc):
+        Tout[1, c] = -tw[9, c]
