@@ -6,9 +6,10 @@ Prints, beside the machine, the BLAS and kernel threads and the load average:
   arithmetic, the minimum and median over --rounds rounds of 20,000 evaluations, and one with its
   forward-mode tangent along the fit's directions (station.model.exact_tangent);
 - one pass of the default model's trajectory tangent (station.model.forcing_tangent, the fit's
-  sensitivities: one real trajectory with its tangent columns), and of the complex-step
-  propagation it replaced (station.model.propagate._propagate3, the exact remainder once a member
-  a step) and of the outputs (station.model.forcing.observe_general), with the arguments a fit of
+  sensitivities: one real trajectory with its tangent columns) and of its
+  outputs with their tangent (forcing_tangent.observe_general_tangent), and of the complex-step
+  propagation and outputs they replaced (station.model.propagate._propagate3, the exact remainder
+  once a member a step; station.model.forcing.observe_general), with the arguments a fit of
   the 30 s Beaver swing gives them, on one kernel thread and on all of them: the per-member-step
   cost and what the threads gain; by the JIT and by the ahead-of-time twin (station._aot: the
   serial twin in parts, in threads), where `station compile` built it.
@@ -112,9 +113,9 @@ def captured_arguments() -> dict:
     try:
         with _aot.jit_only():   # the JIT's kernels compiled / loaded too
             fit(series, rig, model=MODEL)
-        forcing_tangent._run = spy
+        forcing_tangent._run = extended._run = spy
         fit(series, rig, model=MODEL)
-        forcing_tangent._run = original
+        forcing_tangent._run = extended._run = original
         extended.ExtendedModel._tangent_ready = lambda self, *a: False
         with _aot.jit_only():
             fit(series, rig, model=MODEL)
@@ -174,7 +175,19 @@ def main() -> None:
         one = per_pass(call, tan, 1, max(3, args.rounds // 3))
         print(f"  trajectory tangent pass (1 trajectory, {columns} columns, {nodes} nodes), {way}: 1 thread "
               f"{one * 1e3:.1f} ms ({one / nodes * 1e6:.1f} us a step)")
-    for label, name in (("complex-step propagation", "_propagate3"), ("outputs", "observe_general")):
+    dispatcher, a = cap["observe_general_tangent"]
+    ways = [("JIT", dispatcher)]
+    if twins and twins.get("observe_general_tangent") and twins.get(_aot.RELEASES_GIL):
+        ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
+    for way, call in ways:
+        one = per_pass(call, a, 1, max(3, args.rounds // 3))
+        line = (f"  outputs with their tangent pass (1 trajectory, {a[22].shape[1]} columns, {a[0].shape[0]} samples), "
+                f"{way}: 1 thread {one * 1e3:.1f} ms")
+        if threads > 1:
+            many = per_pass(call, a, threads, max(3, args.rounds // 3))
+            line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
+        print(line)
+    for label, name in (("complex-step propagation", "_propagate3"), ("complex-step outputs", "observe_general")):
         dispatcher, a = cap[name]
         ways = [("JIT", dispatcher)]
         if twins and twins.get(name) and twins.get(_aot.RELEASES_GIL):

@@ -14,9 +14,10 @@ numba's initialisation on another kernel (as in a process that simulated its swi
 The swing follows the physics the model describes (the exact physics with the rig file's arms for
 a model with nonlinear-kinematics, else the linear); the baseline always fits the linear model. Goals (issue 9): the station's fit at most
 15 ms median idle and busy, at least 15x the baseline in the same run; a fresh process's first
-fit at most 50 ms over a warm one.
+fit at most 50 ms over a warm one. --complex-step: the extended models' sensitivities by complex
+step instead of the trajectory's tangent (station.model.forcing_tangent), the path before it.
 
-    python bench/fit_speed.py [--repeat N] [--no-busy] [--model NAME]
+    python bench/fit_speed.py [--repeat N] [--no-busy] [--model NAME] [--complex-step]
 """
 from __future__ import annotations
 
@@ -148,7 +149,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--no-busy", action="store_true", help="skip the run beside the CPU hog")
     ap.add_argument("--model", default="linear", help="the station's model (the baseline fits the linear one)")
+    ap.add_argument("--complex-step", action="store_true",
+                    help="the extended models' sensitivities by complex step, not by the trajectory's tangent (the "
+                         "path before it, for a comparison back to back; the fresh-process lines are skipped)")
     args = ap.parse_args()
+    if args.complex_step:
+        from station.model.extended import ExtendedModel
+        ExtendedModel._tangent_ready = lambda self, *a: False
     from threadpoolctl import threadpool_info
     import numba
     physics = model_physics(args.model)   # the physics the model describes
@@ -157,7 +164,8 @@ def main() -> None:
     blas = sorted({i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"})
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
           f"{platform.python_version()}, numpy {np.__version__}; BLAS threads {blas}, kernel threads "
-          f"{numba.get_num_threads()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+          f"{numba.get_num_threads()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+          + ("; sensitivities by complex step (--complex-step)" if args.complex_step else ""))
     cases = [("idle", 0)] + ([] if args.no_busy else [("busy", max(1, (os.cpu_count() or 2) - 1))])
     for label, hogs in cases:
         stop = multiprocessing.Event()
@@ -188,6 +196,8 @@ def main() -> None:
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
         other = "" if args.model == "linear" else " (the baseline fits the linear model: not the same problem)"
         print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x){other}")
+    if args.complex_step:
+        return
     from station import _aot
     twins = _aot.load() is not None
     first, warm, _, jit = fresh_process(args.model, series, rig, "cold")

@@ -55,7 +55,7 @@ KERNELS: tuple[tuple[str, str], ...] = (
     ("station.model.equations", "imu_dcm"),
     ("station.model.propagate", "_propagate3"),
     ("station.model.forcing", "observe_general"),
-    ("station.model.forcing_tangent", "propagate_general_tangent"),
+    ("station.model.forcing_tangent", "propagate_tangent_parts"),
     ("station.model.forcing_tangent", "observe_general_tangent"),
 )
 """(module, function) of the kernels with an ahead-of-time twin: the four a linear-model fit runs,
@@ -72,6 +72,9 @@ SPLITS: dict[str, tuple] = {
                     ("xs", "ws")),
     # the outputs' tasks lo..hi-1, written into y
     "observe_general": ("range", ("lo", "hi"), "y"),
+    # the trajectory tangent's column parts: every per-part array sliced along its first axis
+    "propagate_tangent_parts": ("rows", ("dphi", "dgam1", "dgam2", "dgam3", "djac", "ddc", "Tg", "djac_o", "dx0",
+                                         "xs", "ws", "dxs", "dws"), ("xs", "ws", "dxs", "dws")),
     # the outputs' and their tangent's tasks (chunks of samples) lo..hi-1, written into y and Ty
     "observe_general_tangent": ("range", ("lo", "hi"), ("y", "Ty")),
 }
@@ -331,6 +334,12 @@ class jit_only(threads):
     caches them so, and builds the twins from their signatures)."""
 
     mode = "jit"
+
+
+def in_swing_thread() -> bool:
+    """Whether the calling thread is a joint fit's swing thread (`threads`): its kernels run
+    serially in it, so a kernel's work is not worth dividing there."""
+    return getattr(_local, "mode", None) == "swing"
 
 
 def kernel_threads() -> int:

@@ -254,20 +254,6 @@ def test_a_parallel_kernel_s_twin_in_parts_gives_the_jit_s_numbers(parallel_call
     assert len(_aot._parts(name, args, parts)) == min(parts, len(_aot._parts(name, args, 10 ** 6)))
 
 
-def test_the_trajectory_tangent_s_twin_gives_the_jit_s_numbers(parallel_calls):
-    """The default model's sensitivities' serial kernel: its twin, bit for bit the JIT's."""
-    twins = _aot.load()
-    assert twins is not None and twins.get("propagate_general_tangent")
-    dispatcher, args = parallel_calls["propagate_general_tangent"]
-    expected = dispatcher(*_fresh(args))
-    got_args = _fresh(args)
-    assert any(_aot._matches(got_args, desc) for _, desc in twins["propagate_general_tangent"])   # the twin runs
-    got = _aot.run(dispatcher, *got_args)
-    assert len(got) == len(expected) == 4
-    for a, b in zip(got, expected):
-        np.testing.assert_array_equal(a, b)
-
-
 def test_the_twins_release_the_gil_while_they_run(parallel_calls):
     """A twin runs in another thread while this one keeps counting: this thread's steps fall inside
     the middle half of the twin's run (a twin that held the GIL would leave none there: this

@@ -137,3 +137,23 @@ def test_a_fit_lands_where_the_complex_step_fit_lands(swing, monkeypatch):
     for n in ("r", "e", "Iy_B", "Iz_B", "Iyz_B", "R_l"):
         assert abs(a[n] - b[n]) < 1e-6 * complex_.sigma[n], n
         assert tangent.sigma[n] == pytest.approx(complex_.sigma[n], rel=1e-9), n
+
+
+@pytest.mark.parametrize("parts", [2, 3, 7])
+def test_the_columns_in_parts_are_the_columns_together(swing, parts):
+    """The trajectory's tangent propagated in parts of its columns at once (every part the nominal
+    trajectory with its own columns, dealt in turn so that the system's columns spread): the same
+    trajectory and tangent as all columns together."""
+    rig, series = swing
+    model = get_variant(EVERY_FORCE)
+    grid = Problem(model, series, rig).grid
+    ps = _parameters(model, rig)
+    vals, free = ps.values(), ps.free_names()
+    dyn = set(model.dynamics_names(vals))
+    prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
+    one = trajectory_tangent(model, vals, prop, rig, grid, parts=1)
+    many = trajectory_tangent(model, vals, prop, rig, grid, parts=parts)
+    np.testing.assert_array_equal(one[0], many[0])
+    np.testing.assert_array_equal(one[1], many[1])
+    for a, b in zip(one[2:], many[2:]):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-15 * np.abs(a).max())

@@ -235,10 +235,38 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     return xs, ws, dxs, dws
 
 
-def trajectory_tangent(model, values, prop: list[str], rig, grid):
+@numba.njit(cache=True, nogil=True, parallel=True)
+def propagate_tangent_parts(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, Tg,
+                            djac_o, dx0, n_steps, xs, ws, dxs, dws):
+    """`propagate_general_tangent` for P parts of the columns at once: the tangent's columns are
+    independent of one another (each a directional derivative), so that each part propagates the
+    nominal trajectory with its own columns. Per part k (the first axis): dphi, dgam1..3, djac
+    (P, S_p, ...), ddc (P, 8, C_p), Tg (P, G_LEN, C_p), djac_o (P, C_p, 2, 4), dx0 (P, 8, C_p);
+    fills xs (P, n+1, 8), ws (P, n+1, 4) (every part's the same numbers), dxs (P, n+1, 8, C_p),
+    dws (P, n+1, 4, C_p). The parts run in numba's threads (station._aot: the serial twin's parts
+    in threads, SPLITS)."""
+    for k in numba.prange(xs.shape[0]):
+        propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi[k], dgam1[k], dgam2[k], dgam3[k],
+                                  djac[k], ddc[k], Tg[k], djac_o[k], dx0[k], n_steps, xs[k], ws[k], dxs[k], dws[k])
+    return xs, ws, dxs, dws
+
+
+def column_parts(n_columns: int, n_system: int, parts: int) -> list[list[int]]:
+    """The columns 0..n_columns-1 (the system's n_system first) dealt to `parts` parts in turn, so
+    that each part holds about as many system columns (the costly ones) as the others."""
+    parts = max(1, min(parts, n_columns))
+    return [list(range(k, n_columns, parts)) for k in range(parts)]
+
+
+def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | None = None):
     """The nominal trajectory xs (n+1, 8), forces ws (n+1, 4) of an extended model with forces
     (`model._setup` gives g) and their tangents dxs (n+1, 8, C), dws (n+1, 4, C) along the columns
-    `prop`: the system's parameters first, then the initial state's (the order the caller gives)."""
+    `prop`: the system's parameters first, then the initial state's (the order the caller gives).
+
+    parts: the columns' parts propagated at once (`propagate_tangent_parts`; default the kernel
+    threads, one in a joint fit's swing thread). Every part's numbers are those of the columns
+    propagated together, bit for bit: the columns do not mix."""
+    from .. import _aot
     from .contract import complex_step_batch
     v, hs = complex_step_batch(values, prop)
     sy, R_o, gx = model._setup(v, rig)
@@ -249,25 +277,51 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid):
     def nominal(a):
         return np.ascontiguousarray(a[0].real)
 
-    def tangent(a, k=None):
-        d = a[1:].imag / scale.reshape((-1,) + (1,) * (a.ndim - 1))
-        return np.ascontiguousarray(d if k is None else d[:k])
+    def tangent(a):
+        return a[1:].imag / scale.reshape((-1,) + (1,) * (a.ndim - 1))
 
     phi, gam1, gam2, gam3 = (nominal(a) for a in disc)
-    dphi, dgam1, dgam2, dgam3 = (tangent(a, ns) for a in disc)
+    dphi, dgam1, dgam2, dgam3 = (tangent(a) for a in disc)
     jac, dc, x0, g = (nominal(a) for a in (sy.jac, sy.dc, sy.x0, gx))
-    djac = tangent(sy.jac, ns)
-    ddc = np.ascontiguousarray(tangent(sy.dc).T)
-    dx0 = np.ascontiguousarray(tangent(sy.x0).T)
-    Tg = np.ascontiguousarray(tangent(gx).T)
-    djac_o = np.ascontiguousarray(Tg[G_JACO:G_P].T.reshape(len(prop), 2, 4))
+    djac = tangent(sy.jac)
+    ddc, dx0, Tg = tangent(sy.dc).T, tangent(sy.x0).T, tangent(gx).T
     n1 = grid.n_steps + 1
     nc = len(prop)
-    xs, ws = np.empty((n1, 8)), np.empty((n1, 4))
-    dxs, dws = np.empty((n1, 8, nc)), np.empty((n1, 4, nc))
-    _run(propagate_general_tangent, phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1, dgam2, dgam3, djac, ddc,
-         Tg, djac_o, dx0, int(grid.n_steps), xs, ws, dxs, dws)
-    return xs, ws, dxs, dws
+    if parts is None:
+        parts = 1 if _aot.in_swing_thread() else _aot.kernel_threads()
+    groups = column_parts(nc, ns, parts)
+    P = len(groups)
+    cp = max(len(gr) for gr in groups)
+    sp = max(sum(1 for c in gr if c < ns) for gr in groups)
+    # each part's columns, padded with zero columns to cp (a zero column's tangent is zero)
+    idx = np.array([gr + [-1] * (cp - len(gr)) for gr in groups], dtype=np.int64)
+
+    def parts_of(a, axis, n=None):
+        """(P, ...) of a's columns per part: the column axis is `axis` of a (0 or the last)."""
+        sel = idx if n is None else idx[:, :n]
+        ok = sel >= 0
+        if axis == 0:
+            out = a[np.maximum(sel, 0)]                            # (P, n, ...)
+            out[~ok] = 0.0
+        else:
+            out = np.moveaxis(a[..., np.maximum(sel, 0)], -2, 0)   # (P, ..., n)
+            for k in range(P):
+                out[k][..., ~ok[k]] = 0.0
+        return np.ascontiguousarray(out)
+
+    c = np.ascontiguousarray
+    xs, ws = np.empty((P, n1, 8)), np.empty((P, n1, 4))
+    dxs, dws = np.empty((P, n1, 8, cp)), np.empty((P, n1, 4, cp))
+    Tgp = parts_of(Tg, -1)
+    djac_o = c(np.moveaxis(Tgp[:, G_JACO:G_P], 1, 2).reshape(P, cp, 2, 4))
+    _run(propagate_tangent_parts, phi, gam1, gam2, gam3, jac, dc, g, x0, parts_of(dphi, 0, sp),
+         parts_of(dgam1, 0, sp), parts_of(dgam2, 0, sp), parts_of(dgam3, 0, sp), parts_of(djac, 0, sp),
+         parts_of(ddc, -1), Tgp, djac_o, parts_of(dx0, -1), int(grid.n_steps), xs, ws, dxs, dws)
+    dx, dw = np.empty((n1, 8, nc)), np.empty((n1, 4, nc))
+    for k, gr in enumerate(groups):
+        dx[:, :, gr] = dxs[k, :, :, :len(gr)]
+        dw[:, :, gr] = dws[k, :, :, :len(gr)]
+    return xs[0], ws[0], dx, dw
 
 
 # -- the outputs ---------------------------------------------------------------------------------
