@@ -99,6 +99,7 @@ RELEASES_GIL = "releases_gil"
 """The key, among a loaded module's kernels, of whether its twins release the GIL."""
 
 _local = threading.local()
+_parallel_jit = threading.Lock()   # `run`: a swing thread's parallel JIT kernels, one at a time
 _module = None       # the loaded module, False once looked for and not found
 _lock = threading.Lock()
 
@@ -415,11 +416,16 @@ def run(dispatcher, *args):
     mode = getattr(_local, "mode", None)
     swing = mode == "swing"
     twins = None if mode == "jit" else load()
+    name = dispatcher.py_func.__name__
     if twins is not None and (not swing or twins.get(RELEASES_GIL)):
-        name = dispatcher.py_func.__name__
         for twin, desc in twins.get(name, ()):
             if _matches(args, desc):
                 if name in SPLITS and twins.get(RELEASES_GIL) and not swing:
                     return _in_parts(twin, name, args)
                 return twin(*args)
+    if swing and name in SPLITS:
+        # a parallel kernel by the JIT in a swing thread: one at a time (numba's workqueue
+        # threading layer forbids concurrent parallel launches; the swings' other work overlaps)
+        with _parallel_jit:
+            return dispatcher(*args)
     return dispatcher(*args)

@@ -389,13 +389,58 @@ def test_a_joint_fits_swings_in_threads_give_the_serial_numbers_bit_for_bit(monk
         assert not any(_joint_numbers(monkeypatch, "3")[3])
 
 
-def test_complex_step_sensitivities_never_run_in_threads():
+def test_complex_step_sensitivities_never_run_in_threads(monkeypatch):
     """Two parallel (prange) kernels launched at once abort the process under numba's workqueue
-    threading layer: only the serial tangent-linear path may run beside another swing."""
+    threading layer: the linear model's complex-step blocks never run beside another swing; the
+    default model's kernels do only where the twins release the GIL (a swing thread runs each
+    twin serially in itself)."""
+    from station import _aot
     lin = get_variant("linear")
     assert lin.concurrent_sensitivities(26, 600)
     assert not lin.concurrent_sensitivities(26, 600_000)          # a long record: complex-step blocks
-    assert not get_variant("linear+nonlinear-kinematics").concurrent_sensitivities(26, 600)
+    default = get_variant("linear+nonlinear-kinematics")
+    assert default.concurrent_sensitivities(26, 600) == _aot.releases_gil()
+    monkeypatch.setattr(_aot, "releases_gil", lambda: False)
+    assert not default.concurrent_sensitivities(26, 600)
+
+
+def _default_joint(monkeypatch, threads: str):
+    from station.estimation import FitOptions, default_model, fit_joint
+    from station.io.presets import simulate_preset
+    monkeypatch.setenv("STATION_SWING_THREADS", threads)
+    data = [simulate_preset("beaver", 10.0, seed=seed, physics="exact") for seed in (1, 2)]
+    model = default_model(data[0][0])
+    calls = []
+    original = solver.each_swing
+
+    def counting(fn, items, concurrent):
+        def where(x):
+            calls.append(threading.current_thread().name.startswith("station-swing"))
+            return fn(x)
+        return original(where, items, concurrent)
+
+    monkeypatch.setattr(solver, "each_swing", counting)
+    res = fit_joint([(series, rig) for rig, series in data], model, options=FitOptions(max_iterations=3))
+    return ([(p.name, p.value) for r in res for p in r.params], [sorted(r.sigma.items()) for r in res], calls)
+
+
+def test_the_default_model_s_joint_fit_in_threads_gives_the_serial_numbers(monkeypatch):
+    """The default model's swings in threads (its twins serially in each thread): the serial
+    fit's numbers float for float. With its parallel kernels by the JIT in the threads (no twins,
+    the swings made concurrent all the same), they run one at a time (station._aot.run's lock):
+    the same numbers, no abort."""
+    from station import _aot
+    from station.model.extended import ExtendedModel
+    serial = _default_joint(monkeypatch, "1")
+    assert not any(serial[2])
+    if _aot.releases_gil():
+        threaded = _default_joint(monkeypatch, "2")
+        assert threaded[:2] == serial[:2] and any(threaded[2])
+    with monkeypatch.context() as m:
+        m.setattr(_aot, "load", lambda: None)
+        m.setattr(ExtendedModel, "concurrent_sensitivities", lambda self, *a: True)
+        jit = _default_joint(m, "2")
+    assert jit[:2] == serial[:2] and any(jit[2])
 
 
 # --- a joint fit's information matrix by its blocks -----------------------------------------------

@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .. import _aot
 from .._aot import run as _run
 from ..constants import G0
 from ..errors import StationError
@@ -328,7 +329,12 @@ class ExtendedModel(LinearModel):
         return y0, S
 
     def concurrent_sensitivities(self, n_free: int, n_samples: int) -> bool:
-        return not self._general and super().concurrent_sensitivities(n_free, n_samples)
+        """With extensions beyond statuses: where the ahead-of-time twins release the GIL, a swing
+        thread runs each of the model's kernels serially by its twin (station._aot.run; a parallel
+        kernel that falls to the JIT there runs one at a time), so that swings overlap."""
+        if not self._general:
+            return super().concurrent_sensitivities(n_free, n_samples)
+        return _aot.releases_gil()
 
     def sensitivity_blocks(self, values, free, t, rig, grid=None, block=None):
         """`sensitivities` a block of samples at a time: by the trajectory's tangent at once where
