@@ -159,22 +159,27 @@ def main() -> None:
     for name, dtype in (("real", float), ("complex step", complex)):
         lo, med = per_evaluation(dtype, args.rounds)
         print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
-    dispatcher, tan = cap["propagate_general_tangent"]
-    columns = tan[16].shape[1]
+    tan_dispatcher, tan = cap["propagate_tangent_parts"]
+    # the columns (the padding's are zero in every derivative): ddc, Tg, dx0 (P, ., C_p)
+    used = (np.abs(tan[13]).sum(axis=1) + np.abs(tan[14]).sum(axis=1) + np.abs(tan[16]).sum(axis=1)) > 0
+    n_parts, columns = tan[16].shape[0], int(np.count_nonzero(used))
     lo, med = per_tangent_evaluation(columns, args.rounds)
     print(f"  exact dynamics with its tangent along {columns} directions, one evaluation: min {lo * 1e6:.2f} us, "
           f"median {med * 1e6:.2f} us (the complex step: {columns + 1} complex evaluations)")
     dispatcher, prop = cap["_propagate3"]
     members, nodes = prop[6].shape[0], prop[11]
     twins = _aot.load()
-    dispatcher, tan = cap["propagate_general_tangent"]
-    ways = [("JIT", dispatcher)]
-    if twins and twins.get("propagate_general_tangent"):
-        ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
+    ways = [("JIT", tan_dispatcher)]
+    if twins and twins.get("propagate_tangent_parts") and twins.get(_aot.RELEASES_GIL):
+        ways.append(("ahead-of-time twin", lambda *x, d=tan_dispatcher: _aot.run(d, *x)))
     for way, call in ways:
         one = per_pass(call, tan, 1, max(3, args.rounds // 3))
-        print(f"  trajectory tangent pass (1 trajectory, {columns} columns, {nodes} nodes), {way}: 1 thread "
-              f"{one * 1e3:.1f} ms ({one / nodes * 1e6:.1f} us a step)")
+        line = (f"  trajectory tangent pass (1 trajectory, {columns} columns in {n_parts} parts, {nodes} nodes), "
+                f"{way}: 1 thread {one * 1e3:.1f} ms")
+        if threads > 1:
+            many = per_pass(call, tan, threads, max(3, args.rounds // 3))
+            line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
+        print(line)
     dispatcher, a = cap["observe_general_tangent"]
     ways = [("JIT", dispatcher)]
     if twins and twins.get("observe_general_tangent") and twins.get(_aot.RELEASES_GIL):
