@@ -21,6 +21,7 @@ from station.series import ImuSeries
 
 DEFAULT = "linear+nonlinear-kinematics"
 EVERY_FORCE = "linear+nonlinear-kinematics+arm-dynamics+lateral-friction+accel-scale"
+LENGTH = "linear+nonlinear-kinematics+pendulum-length"
 
 
 def _parameters(model, rig, extra=()):
@@ -28,7 +29,7 @@ def _parameters(model, rig, extra=()):
     ps = model.default_parameters(rig)
     ps = ps.with_values({"e": 0.03, "Iyz_B": 40.0, "R_l": 2.38, "psi_0": 0.05, "tau_dot_0": 0.04,
                          "rho_x_M": 0.01, "cX": 0.02})
-    for n in ("kappa_nl", "mu_l", "arm_mass", "y_M", "bias_ax", "cX") + tuple(extra):
+    for n in ("kappa_nl", "mu_l", "arm_mass", "y_M", "bias_ax", "cX", "dIx_B", "Ixz_B", "Ixy_B", "R_o") + tuple(extra):
         if n in ps.values():
             ps = ps.with_status(n, FREE)
     if "mu_l" in ps.values():
@@ -67,7 +68,7 @@ def test_trajectory_tangent_is_the_complex_step_propagation(swing, name):
             assert np.abs(mine - ref).max() < 1e-11 * scale, n
 
 
-@pytest.mark.parametrize("name", [DEFAULT, EVERY_FORCE])
+@pytest.mark.parametrize("name", [DEFAULT, EVERY_FORCE, LENGTH])
 def test_sensitivities_are_the_complex_steps(swing, name):
     """Every free parameter, those of the trajectory, of the outputs only, of an output extension."""
     rig, series = swing
@@ -103,6 +104,25 @@ def test_kappa_at_its_null_still_has_its_sensitivity(swing):
     assert np.abs(S_c[k]).max() > 0
     np.testing.assert_allclose(S_t, S_c, rtol=0, atol=1e-10 * np.abs(S_c).max())
     np.testing.assert_allclose(y_t, y_c, rtol=0, atol=1e-13 * np.abs(y_c).max())
+
+
+def test_samples_missing_on_the_grid_still_take_the_tangent(swing):
+    """Dropped samples (a 2 s gap, scattered losses) leave the rest on the grid's nodes: the
+    tangent's nodes are picked out, the numbers still the complex step's."""
+    rig, series = swing
+    model = get_variant(DEFAULT)
+    keep = np.ones(len(series), bool)
+    keep[100:140] = False
+    keep[np.random.default_rng(4).choice(len(series), 50, replace=False)] = False
+    keep[0] = True
+    prob = Problem(model, ImuSeries(series.t[keep], series.y[keep], None, {}), rig)
+    ps = _parameters(model, rig)
+    free = ps.free_names()
+    assert model._tangent_ready(ps.values(), free, prob.t, prob.grid)
+    y_t, S_t = model.sensitivities(ps.values(), free, prob.t, rig, prob.grid)
+    y_c, S_c = model._complex_step_sensitivities(ps.values(), free, prob.t, rig, prob.grid)
+    np.testing.assert_allclose(y_t, y_c, rtol=0, atol=1e-13 * np.abs(y_c).max())
+    np.testing.assert_allclose(S_t, S_c, rtol=0, atol=1e-10 * np.abs(S_c).max())
 
 
 def test_off_grid_samples_and_timing_take_the_complex_step(swing):
