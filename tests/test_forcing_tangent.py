@@ -147,7 +147,7 @@ def test_a_fit_lands_where_the_complex_step_fit_lands(swing, monkeypatch):
     options = FitOptions(max_iterations=6)
     calls = []
     original = forcing_tangent.trajectory_tangent
-    monkeypatch.setattr(forcing_tangent, "trajectory_tangent", lambda *a: calls.append(1) or original(*a))
+    monkeypatch.setattr(forcing_tangent, "trajectory_tangent", lambda *a, **k: calls.append(1) or original(*a, **k))
     tangent = fit(series, rig, model=DEFAULT, options=options)
     assert len(calls) >= tangent.iterations   # the fit took the tangent
     monkeypatch.setattr(ExtendedModel, "_tangent_ready", lambda self, *a: False)

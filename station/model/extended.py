@@ -256,7 +256,11 @@ class ExtendedModel(LinearModel):
         free = list(free)
         dyn = set(self.dynamics_names(values))
         prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
-        xs, ws, dxs, dws = forcing_tangent.trajectory_tangent(self, values, prop, rig, grid)
+        v, h = complex_step_batch(values, free)
+        sy, R_o, gx = self._setup(v, rig)
+        cols = [free.index(k) for k in prop]
+        xs, ws, dxs, dws = forcing_tangent.trajectory_tangent(
+            self, values, prop, rig, grid, setup=(sy, gx, np.array([0] + [1 + c for c in cols]), h[cols]))
         node = grid.nodes(t)
         if node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
             sl = slice(int(node[0]), int(node[0]) + node.size)
@@ -264,14 +268,11 @@ class ExtendedModel(LinearModel):
         else:
             xs, ws, dxs, dws = xs[node], ws[node], dxs[node], dws[node]
         n = len(free)
-        cols = [free.index(k) for k in prop]
         Txs = np.zeros((t.size, 8, n))
         Tws = np.zeros((t.size, 4, n))
         Txs[:, :, cols] = dxs
         Tws[:, :, cols] = dws
         del dxs, dws
-        v, h = complex_step_batch(values, free)
-        sy, R_o, gx = self._setup(v, rig)
         c = np.ascontiguousarray
 
         def nominal(a):

@@ -25,6 +25,8 @@ part, the 1 + C complex trajectories' exact dynamics, is gone.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numba
 import numpy as np
 
@@ -258,21 +260,30 @@ def column_parts(n_columns: int, n_system: int, parts: int) -> list[list[int]]:
     return [list(range(k, n_columns, parts)) for k in range(parts)]
 
 
-def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | None = None):
+def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | None = None, setup=None):
     """The nominal trajectory xs (n+1, 8), forces ws (n+1, 4) of an extended model with forces
     (`model._setup` gives g) and their tangents dxs (n+1, 8, C), dws (n+1, 4, C) along the columns
     `prop`: the system's parameters first, then the initial state's (the order the caller gives).
 
     parts: the columns' parts propagated at once (`propagate_tangent_parts`; default the kernel
     threads, one in a joint fit's swing thread). Every part's numbers are those of the columns
-    propagated together, bit for bit: the columns do not mix."""
+    propagated together, bit for bit: the columns do not mix.
+    setup: (sy, gx, members, h) of a complex-step batch the caller has set up already (the
+    model's `_setup` of it; members: the nominal's and each column's batch member; h: their
+    steps), so that it is not set up twice; else that of a batch of `prop`'s own."""
     from .. import _aot
-    from .contract import complex_step_batch
-    v, hs = complex_step_batch(values, prop)
-    sy, R_o, gx = model._setup(v, rig)
+    if setup is None:
+        from .contract import complex_step_batch
+        v, hs = complex_step_batch(values, prop)
+        sy, _, gx = model._setup(v, rig)
+        members = np.arange(1 + len(prop))
+    else:
+        sy, gx, members, hs = setup
+        sy = type(sy)(*(getattr(sy, f.name)[members] for f in dataclasses.fields(sy)))
+        gx = gx[members]
     ns = sum(1 for n in prop if n not in INITIAL_STATE)
     disc = discretise3(sy.F, sy.Gm, grid.h)
-    scale = hs.reshape(-1)
+    scale = np.asarray(hs, dtype=float).reshape(-1)
 
     def nominal(a):
         return np.ascontiguousarray(a[0].real)
