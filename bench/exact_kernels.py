@@ -159,7 +159,7 @@ def main() -> None:
     for name, dtype in (("real", float), ("complex step", complex)):
         lo, med = per_evaluation(dtype, args.rounds)
         print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
-    tan_dispatcher, tan = cap["propagate_tangent_parts"]
+    _, tan = cap["propagate_tangent_parts"]
     # the columns (the padding's are zero in every derivative): ddc, Tg, dx0 (P, ., C_p)
     used = (np.abs(tan[13]).sum(axis=1) + np.abs(tan[14]).sum(axis=1) + np.abs(tan[16]).sum(axis=1)) > 0
     n_parts, columns = tan[16].shape[0], int(np.count_nonzero(used))
@@ -169,39 +169,24 @@ def main() -> None:
     dispatcher, prop = cap["_propagate3"]
     members, nodes = prop[6].shape[0], prop[11]
     twins = _aot.load()
-    ways = [("JIT", tan_dispatcher)]
-    if twins and twins.get("propagate_tangent_parts") and twins.get(_aot.RELEASES_GIL):
-        ways.append(("ahead-of-time twin", lambda *x, d=tan_dispatcher: _aot.run(d, *x)))
-    for way, call in ways:
-        one = per_pass(call, tan, 1, max(3, args.rounds // 3))
-        line = (f"  trajectory tangent pass (1 trajectory, {columns} columns in {n_parts} parts, {nodes} nodes), "
-                f"{way}: 1 thread {one * 1e3:.1f} ms")
-        if threads > 1:
-            many = per_pass(call, tan, threads, max(3, args.rounds // 3))
-            line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
-        print(line)
-    dispatcher, a = cap["observe_general_tangent"]
-    ways = [("JIT", dispatcher)]
-    if twins and twins.get("observe_general_tangent") and twins.get(_aot.RELEASES_GIL):
-        ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
-    for way, call in ways:
-        one = per_pass(call, a, 1, max(3, args.rounds // 3))
-        line = (f"  outputs with their tangent pass (1 trajectory, {a[22].shape[1]} columns, {a[0].shape[0]} samples), "
-                f"{way}: 1 thread {one * 1e3:.1f} ms")
-        if threads > 1:
-            many = per_pass(call, a, threads, max(3, args.rounds // 3))
-            line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
-        print(line)
-    for label, name in (("complex-step propagation", "_propagate3"), ("complex-step outputs", "observe_general")):
+    passes = [("propagate_tangent_parts", f"trajectory tangent pass (1 trajectory, {columns} columns in {n_parts} "
+                                          f"parts, {nodes} nodes)", None)]
+    _, a = cap["observe_general_tangent"]
+    passes.append(("observe_general_tangent", f"outputs with their tangent pass (1 trajectory, {a[22].shape[1]} "
+                                              f"columns, {a[0].shape[0]} samples)", None))
+    passes.append(("_propagate3", f"complex-step propagation pass ({members} trajectories, {nodes} nodes)",
+                   members * nodes))
+    passes.append(("observe_general", f"complex-step outputs pass ({members} trajectories, {nodes} nodes)", None))
+    for name, label, steps in passes:
         dispatcher, a = cap[name]
         ways = [("JIT", dispatcher)]
         if twins and twins.get(name) and twins.get(_aot.RELEASES_GIL):
             ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
         for way, call in ways:
             one = per_pass(call, a, 1, max(3, args.rounds // 3))
-            line = f"  {label} pass ({members} trajectories, {nodes} nodes), {way}: 1 thread {one * 1e3:.1f} ms"
-            if label == "complex-step propagation":
-                line += f" ({one / (members * nodes) * 1e6:.2f} us a member-step)"
+            line = f"  {label}, {way}: 1 thread {one * 1e3:.1f} ms"
+            if steps:
+                line += f" ({one / steps * 1e6:.2f} us a member-step)"
             if threads > 1:
                 many = per_pass(call, a, threads, max(3, args.rounds // 3))
                 line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"

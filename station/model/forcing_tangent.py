@@ -40,7 +40,7 @@ from .exact_tangent import (T_A2, T_B2, T_DJO, T_DJP, T_DJQ, T_DJW, T_JI, T_JO, 
                             tangent_work)
 from .forcing import G_AO, G_EPS, G_FC, G_JACO, G_KAPPA, G_M, G_MINVO, G_MU, G_P, G_R_O
 from .propagate import _etd3_close, discretise3
-from .tangent import _forcing_add, _matmul_add
+from .tangent import _forcing_add, _matmul_add, etd3_weights
 from .unmanaged import borrow
 
 
@@ -135,7 +135,6 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     exact remainder reads the whole state.
     """
     nc = dx0.shape[1]
-    ns = dphi.shape[0]
     use = _needs_remainder(g, Tg)
     wk = _work(np.float64)
     tk = tangent_work(nc)
@@ -153,27 +152,7 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     dwp = np.empty((4, nc))
     dvx = np.empty(nc)
     dvy = np.empty(nc)
-    b0 = np.empty((2, 8, 4))  # [ETD2 start, ETD3]
-    bm = np.empty((2, 8, 4))
-    bp = np.empty((2, 8, 4))
-    db0 = np.empty((2, ns, 8, 4))
-    dbm = np.empty((2, ns, 8, 4))
-    dbp_ = np.empty((2, ns, 8, 4))
-    for i in range(8):
-        for k in range(4):
-            b0[0, i, k] = gam1[i, k] - gam2[i, k]
-            bm[0, i, k] = 0.0
-            bp[0, i, k] = gam2[i, k]
-            b0[1, i, k] = gam1[i, k] - 2.0 * gam3[i, k]
-            bm[1, i, k] = gam3[i, k] - 0.5 * gam2[i, k]
-            bp[1, i, k] = 0.5 * gam2[i, k] + gam3[i, k]
-            for c in range(ns):
-                db0[0, c, i, k] = dgam1[c, i, k] - dgam2[c, i, k]
-                dbm[0, c, i, k] = 0.0
-                dbp_[0, c, i, k] = dgam2[c, i, k]
-                db0[1, c, i, k] = dgam1[c, i, k] - 2.0 * dgam3[c, i, k]
-                dbm[1, c, i, k] = dgam3[c, i, k] - 0.5 * dgam2[c, i, k]
-                dbp_[1, c, i, k] = 0.5 * dgam2[c, i, k] + dgam3[c, i, k]
+    b0, bm, bp, db0, dbm, dbp_ = etd3_weights(gam1, gam2, gam3, dgam1, dgam2, dgam3)
     for i in range(8):
         x[i] = x0[i]
         for c in range(nc):

@@ -70,34 +70,13 @@ def _forcing_add(out, dmat, v, row0):
 
 
 @numba.njit(cache=True, nogil=True)
-def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, dx0,
-                      n_steps, xs, ws, dxs, dws):
-    """The ETD3 recursion of `propagate._propagate3` in real arithmetic, with its tangent.
+def etd3_weights(gam1, gam2, gam3, dgam1, dgam2, dgam3):
+    """The ETD3 recursion's weights of w_n, w_{n-1}, w_{n+1}, [ETD2 start, ETD3] (2, 8, 4) each,
 
-    phi (8,8), gam1..3 (8,4), jac (2,4), dc (8,), x0 (8,): the nominal system;
-    dphi (S,8,8), dgam1..3 (S,8,4), djac (S,2,4): their derivatives along the S structure columns,
-    which come first among the C columns; ddc (8,C): derivatives of dc; dx0 (8,C): of x0.
-    Fills xs (n+1,8), ws (n+1,4) and their tangents dxs (n+1,8,C), dws (n+1,4,C).
+        B0 = Gam1 - 2 Gam3,  Bm = Gam3 - Gam2/2,  Bp = Gam2/2 + Gam3   (ETD2: Gam1 - Gam2, 0, Gam2),
 
-    The tangent gathers the ETD3 weights by w_n, w_{n-1}, w_{n+1}:
-        dx_{n+1} = Phi dx_n + B0 dw_n + Bm dw_{n-1} + Bp dw_{n+1} + (dPhi x_n + dB0 w_n + ...)
-        B0 = Gam1 - 2 Gam3, Bm = Gam3 - Gam2/2, Bp = Gam2/2 + Gam3  (ETD2 start: Gam1 - Gam2, 0, Gam2)
-    and the predictor needs only the rate rows 4..7 (the damping reads only q').
-    """
-    nc = dx0.shape[1]
-    ns = dphi.shape[0]
-    x = np.empty(8)
-    xp = np.empty(8)
-    base = np.empty(8)
-    w = np.empty(4)
-    wm = np.empty(4)
-    wp = np.empty(4)
-    dxp = np.zeros((8, nc))
-    dbase = np.empty((8, nc))
-    dbp = np.empty((4, nc))
-    dwp = np.empty((4, nc))
-    dvx = np.empty(nc)
-    dvy = np.empty(nc)
+    and their derivatives (2, S, 8, 4) along the S structure columns of dgam1..3 (S, 8, 4)."""
+    ns = dgam1.shape[0]
     b0 = np.empty((2, 8, 4))  # [ETD2 start, ETD3]
     bm = np.empty((2, 8, 4))
     bp = np.empty((2, 8, 4))
@@ -119,6 +98,38 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
                 db0[1, c, i, k] = dgam1[c, i, k] - 2.0 * dgam3[c, i, k]
                 dbm[1, c, i, k] = dgam3[c, i, k] - 0.5 * dgam2[c, i, k]
                 dbp_[1, c, i, k] = 0.5 * dgam2[c, i, k] + dgam3[c, i, k]
+    return b0, bm, bp, db0, dbm, dbp_
+
+
+@numba.njit(cache=True, nogil=True)
+def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, dx0,
+                      n_steps, xs, ws, dxs, dws):
+    """The ETD3 recursion of `propagate._propagate3` in real arithmetic, with its tangent.
+
+    phi (8,8), gam1..3 (8,4), jac (2,4), dc (8,), x0 (8,): the nominal system;
+    dphi (S,8,8), dgam1..3 (S,8,4), djac (S,2,4): their derivatives along the S structure columns,
+    which come first among the C columns; ddc (8,C): derivatives of dc; dx0 (8,C): of x0.
+    Fills xs (n+1,8), ws (n+1,4) and their tangents dxs (n+1,8,C), dws (n+1,4,C).
+
+    The tangent gathers the ETD3 weights by w_n, w_{n-1}, w_{n+1}:
+        dx_{n+1} = Phi dx_n + B0 dw_n + Bm dw_{n-1} + Bp dw_{n+1} + (dPhi x_n + dB0 w_n + ...)
+        B0 = Gam1 - 2 Gam3, Bm = Gam3 - Gam2/2, Bp = Gam2/2 + Gam3  (ETD2 start: Gam1 - Gam2, 0, Gam2)
+    and the predictor needs only the rate rows 4..7 (the damping reads only q').
+    """
+    nc = dx0.shape[1]
+    x = np.empty(8)
+    xp = np.empty(8)
+    base = np.empty(8)
+    w = np.empty(4)
+    wm = np.empty(4)
+    wp = np.empty(4)
+    dxp = np.zeros((8, nc))
+    dbase = np.empty((8, nc))
+    dbp = np.empty((4, nc))
+    dwp = np.empty((4, nc))
+    dvx = np.empty(nc)
+    dvy = np.empty(nc)
+    b0, bm, bp, db0, dbm, dbp_ = etd3_weights(gam1, gam2, gam3, dgam1, dgam2, dgam3)
     for i in range(8):
         x[i] = x0[i]
         for c in range(nc):
