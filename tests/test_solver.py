@@ -344,12 +344,8 @@ def test_the_linearity_probe_is_one_for_a_quadratic_cost():
 
 # --- a joint fit's swings in threads ---------------------------------------------------------------
 
-def _joint_numbers(monkeypatch, threads: str):
-    from station.estimation import fit_joint
-    from station.simulation import simulate
-    monkeypatch.setenv("STATION_SWING_THREADS", threads)
-    rig = load_preset("beaver")
-    data = [(simulate(rig, preset_truth("beaver"), seed=seed, seconds=30.0), rig) for seed in (1, 2, 3)]
+def _count_swing_threads(monkeypatch) -> list[bool]:
+    """A list that each evaluation of a joint fit's swings appends to: whether it ran in a swing thread."""
     calls = []
     original = solver.each_swing
 
@@ -360,6 +356,16 @@ def _joint_numbers(monkeypatch, threads: str):
         return original(where, items, concurrent)
 
     monkeypatch.setattr(solver, "each_swing", counting)
+    return calls
+
+
+def _joint_numbers(monkeypatch, threads: str):
+    from station.estimation import fit_joint
+    from station.simulation import simulate
+    monkeypatch.setenv("STATION_SWING_THREADS", threads)
+    rig = load_preset("beaver")
+    data = [(simulate(rig, preset_truth("beaver"), seed=seed, seconds=30.0), rig) for seed in (1, 2, 3)]
+    calls = _count_swing_threads(monkeypatch)
     res = fit_joint(data, "linear")
     return ([(p.name, p.value) for r in res for p in r.params],
             [sorted(r.sigma.items()) for r in res], [sorted(r.sigma_corrected.items()) for r in res], calls)
@@ -410,16 +416,7 @@ def _default_joint(monkeypatch, threads: str):
     monkeypatch.setenv("STATION_SWING_THREADS", threads)
     data = [simulate_preset("beaver", 10.0, seed=seed, physics="exact") for seed in (1, 2)]
     model = default_model(data[0][0])
-    calls = []
-    original = solver.each_swing
-
-    def counting(fn, items, concurrent):
-        def where(x):
-            calls.append(threading.current_thread().name.startswith("station-swing"))
-            return fn(x)
-        return original(where, items, concurrent)
-
-    monkeypatch.setattr(solver, "each_swing", counting)
+    calls = _count_swing_threads(monkeypatch)
     res = fit_joint([(series, rig) for rig, series in data], model, options=FitOptions(max_iterations=3))
     return ([(p.name, p.value) for r in res for p in r.params], [sorted(r.sigma.items()) for r in res], calls)
 
