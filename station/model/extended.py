@@ -13,7 +13,10 @@ with those extensions (station.model.hypotheses, one module each). An extension 
 
 and, for outputs and timing, the map it applies (`scale_outputs`, `model_times`). The variant's
 outputs are complex-step safe throughout, so the contract's complex step gives its exact
-sensitivities (a variant with status-only extensions keeps the linear tangent-linear derivative).
+sensitivities (a variant with status-only extensions keeps the linear tangent-linear derivative);
+with the extensions' forces (the default model) the forward-mode tangent of station.model.
+forcing_tangent gives the same numbers in real arithmetic, where the samples lie on the grid and
+no timing extension moves them (`ExtendedModel._tangent_ready`).
 """
 from __future__ import annotations
 
