@@ -109,20 +109,27 @@ def captured_arguments() -> dict:
                                                                   for x in a]))
         return original(dispatcher, *a)
 
+    original_each = _aot.run_each
+
+    def spy_each(dispatcher, calls):   # the tangent kernels: their parts' calls
+        cap.setdefault(dispatcher.py_func.__name__, (dispatcher, copy.deepcopy(calls)))
+        return original_each(dispatcher, calls)
+
     ready = extended.ExtendedModel._tangent_ready
     try:
         with _aot.jit_only():   # the JIT's kernels compiled / loaded too
             fit(series, rig, model=MODEL)
-        forcing_tangent._run = extended._run = spy
+        forcing_tangent._run_each = spy_each
         fit(series, rig, model=MODEL)
-        forcing_tangent._run = extended._run = original
+        forcing_tangent._run_each = original_each
         extended.ExtendedModel._tangent_ready = lambda self, *a: False
         with _aot.jit_only():
             fit(series, rig, model=MODEL)
         propagate._run, extended._run = spy, spy
         fit(series, rig, model=MODEL)
     finally:
-        propagate._run = extended._run = forcing_tangent._run = original
+        propagate._run = extended._run = original
+        forcing_tangent._run_each = original_each
         extended.ExtendedModel._tangent_ready = ready
     return cap
 
@@ -159,21 +166,22 @@ def main() -> None:
     for name, dtype in (("real", float), ("complex step", complex)):
         lo, med = per_evaluation(dtype, args.rounds)
         print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
-    _, tan = cap["propagate_tangent_parts"]
-    # the columns (the padding's are zero in every derivative): ddc, Tg, dx0 (P, ., C_p)
-    used = (np.abs(tan[13]).sum(axis=1) + np.abs(tan[14]).sum(axis=1) + np.abs(tan[16]).sum(axis=1)) > 0
-    n_parts, columns = tan[16].shape[0], int(np.count_nonzero(used))
+    _, tan = cap["propagate_general_tangent"]
+    # the columns (the padding's are zero in every derivative): ddc, Tg, dx0 (., C_p) of each part
+    n_parts = len(tan)
+    columns = sum(int(np.count_nonzero((np.abs(c[13]).sum(axis=0) + np.abs(c[14]).sum(axis=0)
+                                        + np.abs(c[16]).sum(axis=0)) > 0)) for c in tan)
     lo, med = per_tangent_evaluation(columns, args.rounds)
     print(f"  exact dynamics with its tangent along {columns} directions, one evaluation: min {lo * 1e6:.2f} us, "
           f"median {med * 1e6:.2f} us (the complex step: {columns + 1} complex evaluations)")
     dispatcher, prop = cap["_propagate3"]
     members, nodes = prop[6].shape[0], prop[11]
     twins = _aot.load()
-    passes = [("propagate_tangent_parts", f"trajectory tangent pass (1 trajectory, {columns} columns in {n_parts} "
-                                          f"parts, {nodes} nodes)", None)]
+    passes = [("propagate_general_tangent", f"trajectory tangent pass (1 trajectory, {columns} columns in {n_parts} "
+                                            f"parts, {nodes} nodes)", None)]
     _, a = cap["observe_general_tangent"]
-    passes.append(("observe_general_tangent", f"outputs with their tangent pass (1 trajectory, {a[22].shape[1]} "
-                                              f"columns, {a[0].shape[0]} samples)", None))
+    passes.append(("observe_general_tangent", f"outputs with their tangent pass (1 trajectory, {a[0][22].shape[1]} "
+                                              f"columns, {a[0][0].shape[0]} samples in {len(a)} parts)", None))
     passes.append(("_propagate3", f"complex-step propagation pass ({members} trajectories, {nodes} nodes)",
                    members * nodes))
     passes.append(("observe_general", f"complex-step outputs pass ({members} trajectories, {nodes} nodes)", None))
@@ -182,13 +190,19 @@ def main() -> None:
         ways = [("JIT", dispatcher)]
         if twins and twins.get(name) and twins.get(_aot.RELEASES_GIL):
             ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
+        parts = name in ("propagate_general_tangent", "observe_general_tangent")   # a list of calls, the parts
         for way, call in ways:
-            one = per_pass(call, a, 1, max(3, args.rounds // 3))
+            if parts:   # the parts one after another (1 thread), or at once in the kernel threads
+                serial = lambda *calls, f=call: [f(*c) for c in calls]   # noqa: E731
+                at_once = lambda *calls, f=call: _aot._at_once(f, list(calls))   # noqa: E731
+            else:
+                serial = at_once = call
+            one = per_pass(serial, a, 1, max(3, args.rounds // 3))
             line = f"  {label}, {way}: 1 thread {one * 1e3:.1f} ms"
             if steps:
                 line += f" ({one / steps * 1e6:.2f} us a member-step)"
             if threads > 1:
-                many = per_pass(call, a, threads, max(3, args.rounds // 3))
+                many = per_pass(at_once, a, threads, max(3, args.rounds // 3))
                 line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
             print(line)
     print(f"  load average {os.getloadavg()[0]:.2f} at the end")

@@ -55,7 +55,7 @@ KERNELS: tuple[tuple[str, str], ...] = (
     ("station.model.equations", "imu_dcm"),
     ("station.model.propagate", "_propagate3"),
     ("station.model.forcing", "observe_general"),
-    ("station.model.forcing_tangent", "propagate_tangent_parts"),
+    ("station.model.forcing_tangent", "propagate_general_tangent"),
     ("station.model.forcing_tangent", "observe_general_tangent"),
 )
 """(module, function) of the kernels with an ahead-of-time twin: the four a linear-model fit runs,
@@ -72,11 +72,6 @@ SPLITS: dict[str, tuple] = {
                     ("xs", "ws")),
     # the outputs' tasks lo..hi-1, written into y
     "observe_general": ("range", ("lo", "hi"), "y"),
-    # the trajectory tangent's column parts: every per-part array sliced along its first axis
-    "propagate_tangent_parts": ("rows", ("dphi", "dgam1", "dgam2", "dgam3", "djac", "ddc", "Tg", "djac_o", "dx0",
-                                         "xs", "ws", "dxs", "dws"), ("xs", "ws", "dxs", "dws")),
-    # the outputs' and their tangent's tasks (chunks of samples) lo..hi-1, written into y and Ty
-    "observe_general_tangent": ("range", ("lo", "hi"), ("y", "Ty")),
 }
 """The parallel kernels (numba prange) whose twin, compiled serially, runs in parts at once in
 threads (`_in_parts`): how their work divides (the kernel's arguments by name) and what the
@@ -382,30 +377,62 @@ def _parts(name: str, args: tuple, k: int) -> list[tuple]:
 _pool = None   # (pid, workers, ThreadPoolExecutor) of `_in_parts`
 
 
+def _kernel_pool(workers: int):
+    """The process's pool of at least `workers` kernel threads (a new one, the old one's idle
+    threads ending, where it has too few, as after more kernel threads were set)."""
+    global _pool
+    from concurrent.futures import ThreadPoolExecutor
+    with _lock:
+        if _pool is None or _pool[0] != os.getpid() or _pool[1] < workers:
+            if _pool is not None and _pool[0] == os.getpid():
+                _pool[2].shutdown(wait=False)
+            _pool = (os.getpid(), workers, ThreadPoolExecutor(max_workers=workers, thread_name_prefix="station-kernel"))
+        return _pool[2]
+
+
+def _at_once(fn, calls: list[tuple]) -> None:
+    """fn(*args) for every args of `calls` at once, one in this thread and the others in the kernel
+    pool; all have ended when this returns (each writes into the caller's arrays)."""
+    if len(calls) > 1:
+        pool = _kernel_pool(len(calls) - 1)
+        futures = [pool.submit(fn, *a) for a in calls[1:]]
+        try:
+            fn(*calls[0])
+        finally:
+            for f in futures:
+                f.result()
+    elif calls:
+        fn(*calls[0])
+
+
 def _in_parts(twin, name: str, args: tuple):
     """The serial twin of a parallel kernel over its work in kernel_threads() parts at once, one in
     this thread and the others in a pool (a twin releases the GIL); returns what the kernel does."""
-    global _pool
-    parts = _parts(name, args, kernel_threads())
-    if len(parts) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-        with _lock:
-            if _pool is None or _pool[0] != os.getpid() or _pool[1] < len(parts) - 1:
-                if _pool is not None and _pool[0] == os.getpid():
-                    _pool[2].shutdown(wait=False)   # too few workers (more kernel threads now): its idle threads end
-                _pool = (os.getpid(), len(parts) - 1, ThreadPoolExecutor(max_workers=len(parts) - 1,
-                                                                         thread_name_prefix="station-kernel"))
-            pool = _pool[2]
-        futures = [pool.submit(twin, *p) for p in parts[1:]]
-        try:
-            twin(*parts[0])
-        finally:
-            for f in futures:   # every part writes into the caller's arrays: all end before this returns
-                f.result()
-    elif parts:
-        twin(*parts[0])
+    _at_once(twin, _parts(name, args, kernel_threads()))
     ret = _split(name)[2]
     return tuple(args[i] for i in ret) if isinstance(ret, tuple) else args[ret]
+
+
+def run_each(dispatcher, calls: list[tuple]) -> None:
+    """`run(dispatcher, *args)` for every args of `calls`, at once in the kernel pool (the caller
+    divides a serial kernel's work into independent calls: each its twin or the JIT, both
+    releasing the GIL); in a swing thread (`threads`) one after another. Every call runs in the
+    calling thread's mode (`jit_only`, `threads`)."""
+    mode = getattr(_local, "mode", None)
+    if mode == "swing" or len(calls) < 2:
+        for a in calls:
+            run(dispatcher, *a)
+        return
+
+    def call(*a):
+        before = getattr(_local, "mode", None)
+        _local.mode = mode
+        try:
+            run(dispatcher, *a)
+        finally:
+            _local.mode = before
+
+    _at_once(call, calls)
 
 
 def run(dispatcher, *args):

@@ -215,10 +215,16 @@ def parallel_calls(module_path) -> dict:
         calls.setdefault(dispatcher.py_func.__name__, (dispatcher, _fresh(args)))
         return original(dispatcher, *args)
 
+    original_each = _aot.run_each
+
+    def spy_each(dispatcher, calls_):
+        calls.setdefault(dispatcher.py_func.__name__, (dispatcher, _fresh(calls_[0])))
+        return original_each(dispatcher, calls_)
+
     mp = pytest.MonkeyPatch()
     mp.setattr(propagate, "_run", spy)
     mp.setattr(extended, "_run", spy)
-    mp.setattr(forcing_tangent, "_run", spy)
+    mp.setattr(forcing_tangent, "_run_each", spy_each)
     try:
         fit(series, rig, model=DEFAULT, options=FitOptions(max_iterations=1))
         mp.setattr(extended.ExtendedModel, "_tangent_ready", lambda self, *a: False)

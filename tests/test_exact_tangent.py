@@ -27,7 +27,7 @@ def test_generated_kinematics_tangent_is_the_complex_step(seed):
     shapes = [(3,), (3, 6), (3,), (3, 3), (3, 6), (3,)]
     outs = [np.empty(s) for s in shapes]
     Touts = [np.empty(s + (C,)) for s in shapes]
-    ge.exact_kinematics_tangent(x, xd, p, Tx, Txd, Tp, *outs, *Touts, np.empty((ge.KINEMATICS_TANGENT_ROWS, C)))
+    ge.exact_kinematics_tangent(x, xd, p, Tx, Txd, Tp, *outs, *Touts)
     ref = [np.empty(s) for s in shapes]
     ge.exact_kinematics(x, xd, p, *ref)
     for a, b in zip(outs, ref):
@@ -39,7 +39,7 @@ def test_generated_kinematics_tangent_is_the_complex_step(seed):
             np.testing.assert_allclose(T[..., c], a.imag / H, rtol=1e-13, atol=1e-14 * np.abs(a.imag / H).max())
     q, Tq = x[1:5], Tx[1:5]
     out, Tout = np.empty(2), np.empty((2, C))
-    ge.exact_dependent_tangent(q, p, Tq, Tp, out, Tout, np.empty((ge.DEPENDENT_TANGENT_ROWS, C)))
+    ge.exact_dependent_tangent(q, p, Tq, Tp, out, Tout)
     ref2 = np.empty(2)
     ge.exact_dependent(q, p, ref2)
     np.testing.assert_array_equal(out, ref2)

@@ -177,3 +177,25 @@ def test_the_columns_in_parts_are_the_columns_together(swing, parts):
     np.testing.assert_array_equal(one[1], many[1])
     for a, b in zip(one[2:], many[2:]):
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-15 * np.abs(a).max())
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_the_kernel_threads_divide_the_work_not_the_numbers(swing, threads, monkeypatch):
+    """The trajectory's columns and the outputs' samples divided among 1 or 3 kernel threads (and
+    serially in a joint fit's swing thread): the sensitivities of 2 threads, bit for bit."""
+    from station import _aot
+    rig, series = swing
+    model = get_variant(EVERY_FORCE)
+    prob = Problem(model, series, rig)
+    ps = _parameters(model, rig)
+    args = (ps.values(), ps.free_names(), prob.t, rig, prob.grid)
+    monkeypatch.setattr(_aot, "kernel_threads", lambda: 2)
+    y2, S2 = model.sensitivities(*args)
+    monkeypatch.setattr(_aot, "kernel_threads", lambda: threads)
+    y, S = model.sensitivities(*args)
+    np.testing.assert_array_equal(y, y2)
+    np.testing.assert_allclose(S, S2, rtol=0, atol=1e-15 * np.abs(S2).max())
+    with _aot.threads():
+        ys, Ss = model.sensitivities(*args)
+    np.testing.assert_array_equal(ys, y2)
+    np.testing.assert_allclose(Ss, S2, rtol=0, atol=1e-15 * np.abs(S2).max())

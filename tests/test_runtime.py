@@ -146,7 +146,7 @@ def test_load_kernels_loads_what_a_fit_runs(tmp_path):
             "model = 'linear+nonlinear-kinematics+arm-dynamics'\n"
             "kernels = {'_propagate3': propagate._propagate3, 'observe_general': forcing.observe_general,\n"
             "           'propagate_tangent': tangent.propagate_tangent, 'observe_tangent': equations.observe_tangent,\n"
-            "           'propagate_tangent_parts': forcing_tangent.propagate_tangent_parts,\n"
+            "           'propagate_general_tangent': forcing_tangent.propagate_general_tangent,\n"
             "           'observe_general_tangent': forcing_tangent.observe_general_tangent}\n"
             "def sigs():\n"
             "    return {k: len(f.signatures) for k, f in kernels.items()}\n"

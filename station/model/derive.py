@@ -470,15 +470,16 @@ def _numba_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
 
 
 def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
-                          outputs: Sequence[tuple[str, sp.Matrix]], doc: str) -> tuple[str, int]:
+                          outputs: Sequence[tuple[str, sp.Matrix]], doc: str) -> str:
     """The forward-mode tangent of `_numba_source`'s function: its values, number for number (the
     same CSE and text), and along C directions the derivatives of every value, by the chain rule
-    through the CSE's temporaries, real arithmetic. Returns (source, rows of its work array).
+    through the CSE's temporaries, real arithmetic.
 
     Arguments: the inputs, then each input's tangent T<name> (its shape + (C,)), the outputs,
-    then each output's tangent T<name> (its shape + (C,)), then tw (rows, C): the temporaries'
-    tangents. Every partial derivative is a scalar computed once (shared by CSE with the values,
-    sin and cos of one angle by one another), then each tangent is one loop along the C columns.
+    then each output's tangent T<name> (its shape + (C,)). Every partial derivative is a scalar
+    computed once (shared by CSE with the values, sin and cos of one angle by one another); then
+    one loop along the C columns computes a column's tangents, the temporaries' as local scalars
+    (one loop: a loop per temporary compiled slowly, ~2 minutes, and went through memory).
     """
     exprs = [e for _, mat in outputs for e in mat]
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t_"), optimizations="basic")
@@ -494,7 +495,7 @@ def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Sym
             in_tan[sym] = f"T{arg}[{k}, c]"
 
     def tangent_ref(sym):
-        return in_tan[sym] if sym in in_tan else f"tw[{t_row[sym]}, c]"
+        return in_tan[sym] if sym in in_tan else f"d_{t_row[sym]}"
 
     def partials(e):
         out = []
@@ -507,7 +508,7 @@ def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Sym
                 out.append((f, pd))
         return out
 
-    targets = [(f"tw[{t_row[sym]}, c]", e) for sym, e in replacements]
+    targets = [(f"d_{t_row[sym]}", e) for sym, e in replacements]
     it = iter(reduced)
     for out, mat in outputs:
         for i in range(mat.rows):
@@ -543,7 +544,9 @@ def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Sym
                 lines.append(f"    {nm} = {code(pd)}")
                 names.append(nm)
         pd_names.append(names)
-    lines.append("    nc = tw.shape[1]")
+    first = outputs[0][0]
+    lines.append(f"    nc = T{first}.shape[-1]")
+    lines.append("    for c in range(nc):")
     for (target, _), ps, names in zip(targets, parts, pd_names):
         terms = []
         for (f, _), nm in zip(ps, names):
@@ -555,14 +558,13 @@ def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Sym
             else:
                 terms.append(f"{nm}*{ref}")
         rhs = " + ".join(terms) if terms else "0.0"
-        lines.append(f"    for c in range(nc):\n        {target} = {rhs}")
+        lines.append(f"        {target} = {rhs}")
     args = ([n for n, _ in inputs] + [f"T{n}" for n, _ in inputs] + [n for n, _ in outputs]
-            + [f"T{n}" for n, _ in outputs] + ["tw"])
+            + [f"T{n}" for n, _ in outputs])
     head = ["@numba.njit(cache=True, nogil=True)",
             f"def {name}_tangent({', '.join(args)}):",
-            f'    """{doc} With the tangents T<name> (shape + (C,)) of the inputs, the outputs\' tangents;'
-            f' tw ({max(len(replacements), 1)}, C): work."""']
-    return "\n".join(head + lines) + "\n", max(len(replacements), 1)
+            f'    """{doc} With the tangents T<name> (shape + (C,)) of the inputs, the outputs\' tangents."""']
+    return "\n".join(head + lines) + "\n"
 
 
 @dataclass(frozen=True)
@@ -641,17 +643,13 @@ def generated_exact_source(kb: BodyKinematics) -> str:
     dep = _numba_source(
         "exact_dependent", [("q", q), pars], [("out", sp.Matrix(kb.dependent))],
         "out (2) = (R [m], phi [rad]) of q = [sigma, tau, psi, theta] [rad]: the arm constraints solved exactly.")
-    kin_t, kin_rows = _numba_tangent_source(
+    kin_t = _numba_tangent_source(
         "exact_kinematics", [("x", X_SYMBOLS), ("xd", XD_SYMBOLS), pars],
         [("O", kb.O), ("JO", kb.JO), ("dJO", kb.dJO), ("RIB", kb.R), ("Jw", kb.Jw), ("dJw", kb.dJw)],
         "exact_kinematics, and its tangent.")
-    dep_t, dep_rows = _numba_tangent_source(
+    dep_t = _numba_tangent_source(
         "exact_dependent", [("q", q), pars], [("out", sp.Matrix(kb.dependent))], "exact_dependent, and its tangent.")
-    rows = (f"KINEMATICS_TANGENT_ROWS = {kin_rows}\n"
-            '"""Rows of exact_kinematics_tangent\'s work array tw."""\n'
-            f"DEPENDENT_TANGENT_ROWS = {dep_rows}\n"
-            '"""Rows of exact_dependent_tangent\'s work array tw."""\n\n\n')
-    return head + rows + kin + "\n\n" + dep + "\n\n" + kin_t + "\n\n" + dep_t
+    return head + kin + "\n\n" + dep + "\n\n" + kin_t + "\n\n" + dep_t
 
 
 # --------------------------------------------------------------------------- code generation

@@ -31,16 +31,15 @@ from .equations import _law, _sign
 from .exact import (W_A2, W_B2, W_DJG, W_DJO, W_DJP, W_DJQ, W_DJW, W_I, W_JG, W_JI, W_JO, W_JP, W_JQ, W_JW,
                     W_K, W_KP, W_O, W_PP, W_QP, W_R, W_RHS, W_V, W_W, W_X, W_XD, W_XDD)
 from .unmanaged import borrow, view
-from .generated_exact import (DEPENDENT_TANGENT_ROWS, KINEMATICS_TANGENT_ROWS, exact_dependent_tangent,
-                              exact_kinematics_tangent)
+from .generated_exact import exact_dependent_tangent, exact_kinematics_tangent
 
 # The tangent work arrays (`tangent_work`), each the shape of its value's array in exact._work plus (C,)
 (T_X, T_XD, T_XDD, T_R, T_JW, T_DJW, T_W, T_JG, T_DJG, T_JP, T_DJP, T_JQ, T_DJQ, T_PP, T_QP, T_O, T_JO, T_DJO,
- T_K, T_RHS, T_I, T_V, T_A2, T_B2, T_JI, T_KP, T_DEP, T_RHO, T_TWK, T_TWD, T_S, T_S3A, T_S3B) = range(33)
+ T_K, T_RHS, T_I, T_V, T_A2, T_B2, T_JI, T_KP, T_DEP, T_RHO, T_S, T_S3A, T_S3B) = range(31)
 
 TANGENT_SHAPES = ((6,), (6,), (6,), (3, 3), (3, 6), (3,), (3,), (3, 6), (3,), (3, 6), (3,), (3, 6), (3,), (3,),
                   (3,), (3,), (3, 6), (3,), (8, 8), (8,), (3, 3), (8, 3), (2, 2), (2,), (3, 6), (2,), (2,), (3,),
-                  (KINEMATICS_TANGENT_ROWS,), (DEPENDENT_TANGENT_ROWS,), (8,), (3,), (3,))
+                  (8,), (3,), (3,))
 """The shapes, without the column axis, of `tangent_work`'s arrays (T_* order)."""
 
 
@@ -90,8 +89,6 @@ def tangent_work(nc):
             _at(buf, T_KP, (2, nc)),
             _at(buf, T_DEP, (2, nc)),
             _at(buf, T_RHO, (3, nc)),
-            _at(buf, T_TWK, (KINEMATICS_TANGENT_ROWS, nc)),
-            _at(buf, T_TWD, (DEPENDENT_TANGENT_ROWS, nc)),
             _at(buf, T_S, (8, nc)),
             _at(buf, T_S3A, (3, nc)),
             _at(buf, T_S3B, (3, nc)),
@@ -258,7 +255,7 @@ def state_kinematics_tangent(s, Ts, p, Tp, wk, tk):
         Tkp[1, c] = Tp[1, c]
     dep = wk[W_B2]
     Tdep = tk[T_DEP]
-    exact_dependent_tangent(s, kp, Ts, Tkp, dep, Tdep, tk[T_TWD])   # reads rows 0-3
+    exact_dependent_tangent(s, kp, Ts, Tkp, dep, Tdep)   # reads rows 0-3
     x[0] = dep[0]
     x[5] = dep[1]
     for k in range(4):
@@ -280,8 +277,7 @@ def state_kinematics_tangent(s, Ts, p, Tp, wk, tk):
     Tsc = tk[T_S3A]
     Tsc2 = tk[T_S3B]
     # at R' = phi' = 0: O, JO, R, Jw and their tangents do not depend on the rates (dJO, dJw follow)
-    exact_kinematics_tangent(x, xd, kp, Tx, Txd, Tkp, O, JO, dJO, R, Jw, dJw, TO, TJO, TdJO, TR, TJw, TdJw,
-                             tk[T_TWK])
+    exact_kinematics_tangent(x, xd, kp, Tx, Txd, Tkp, O, JO, dJO, R, Jw, dJw, TO, TJO, TdJO, TR, TJw, TdJw)
     rho[0] = 0.0
     rho[1] = -p[1]
     rho[2] = 0.0
@@ -349,8 +345,7 @@ def state_kinematics_tangent(s, Ts, p, Tp, wk, tk):
     for c in range(nc):
         Txd[0, c] = Trhs[0, c]
         Txd[5, c] = Trhs[1, c]
-    exact_kinematics_tangent(x, xd, kp, Tx, Txd, Tkp, O, JO, dJO, R, Jw, dJw, TO, TJO, TdJO, TR, TJw, TdJw,
-                             tk[T_TWK])
+    exact_kinematics_tangent(x, xd, kp, Tx, Txd, Tkp, O, JO, dJO, R, Jw, dJw, TO, TJO, TdJO, TR, TJw, TdJw)
     for i in range(3):
         w[i] = 0.0
         for k in range(6):

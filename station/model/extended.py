@@ -290,10 +290,11 @@ class ExtendedModel(LinearModel):
         c_mb = self.dcm(v, rig)
         y = np.empty((t.size, 6))
         Ty = np.empty((6, n, t.size))
-        _run(forcing_tangent.observe_general_tangent, c(xs), c(ws), Txs, Tws, nominal(sy.A), tangent(sy.A),
-             nominal(sy.Minv), tangent(sy.Minv), nominal(pos), tangent(pos), float(R_l[0].real), tangent(R_l),
-             nominal(c_mb), tangent(c_mb), nominal(bias), tangent(bias), float(R_o[0].real), tangent(R_o), G0,
-             nominal(gx), tangent(gx), y, Ty, 0, forcing_tangent.output_tasks(t.size))
+        forcing_tangent.observe_tangent(
+            c(xs), c(ws), Txs, Tws, (nominal(sy.A), tangent(sy.A), nominal(sy.Minv), tangent(sy.Minv), nominal(pos),
+                                     tangent(pos), float(R_l[0].real), tangent(R_l), nominal(c_mb), tangent(c_mb),
+                                     nominal(bias), tangent(bias), float(R_o[0].real), tangent(R_o), G0, nominal(gx),
+                                     tangent(gx)), y, Ty)
         S = np.moveaxis(Ty, 0, 2)   # (n, N, 6), a view of the channel-first array (as the linear tangent's)
         if self._output:
             # the output extensions' maps (complex-step safe) on y + i h S, member by member

@@ -30,7 +30,7 @@ import dataclasses
 import numba
 import numpy as np
 
-from .._aot import run as _run
+from .._aot import run_each as _run_each
 from .equations import INITIAL_STATE, damping_tangent, observe_sample, to_imu_axes
 from .exact import (W_A2, W_B2, W_DJO, W_DJP, W_DJQ, W_DJW, W_J24, W_JI, W_JO, W_JP, W_JQ, W_JW, W_PP, W_QP, W_R,
                     W_V, W_V4, W_W, W_XD, W_XDD, _work)
@@ -216,22 +216,6 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     return xs, ws, dxs, dws
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def propagate_tangent_parts(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, Tg,
-                            djac_o, dx0, n_steps, xs, ws, dxs, dws):
-    """`propagate_general_tangent` for P parts of the columns at once: the tangent's columns are
-    independent of one another (each a directional derivative), so that each part propagates the
-    nominal trajectory with its own columns. Per part k (the first axis): dphi, dgam1..3, djac
-    (P, S_p, ...), ddc (P, 8, C_p), Tg (P, G_LEN, C_p), djac_o (P, C_p, 2, 4), dx0 (P, 8, C_p);
-    fills xs (P, n+1, 8), ws (P, n+1, 4) (every part's the same numbers), dxs (P, n+1, 8, C_p),
-    dws (P, n+1, 4, C_p). The parts run in numba's threads (station._aot: the serial twin's parts
-    in threads, SPLITS)."""
-    for k in numba.prange(xs.shape[0]):
-        propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi[k], dgam1[k], dgam2[k], dgam3[k],
-                                  djac[k], ddc[k], Tg[k], djac_o[k], dx0[k], n_steps, xs[k], ws[k], dxs[k], dws[k])
-    return xs, ws, dxs, dws
-
-
 def column_parts(n_columns: int, n_system: int, parts: int) -> list[list[int]]:
     """The columns 0..n_columns-1 (the system's n_system first) dealt to `parts` parts in turn, so
     that each part holds about as many system columns (the costly ones) as the others."""
@@ -244,9 +228,10 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | N
     (`model._setup` gives g) and their tangents dxs (n+1, 8, C), dws (n+1, 4, C) along the columns
     `prop`: the system's parameters first, then the initial state's (the order the caller gives).
 
-    parts: the columns' parts propagated at once (`propagate_tangent_parts`; default the kernel
-    threads, one in a joint fit's swing thread). Every part's numbers are those of the columns
-    propagated together, bit for bit: the columns do not mix.
+    parts: the columns' parts propagated at once (default the kernel threads, one in a joint
+    fit's swing thread): the columns do not mix, so each part propagates the nominal trajectory
+    with its own columns (`propagate_general_tangent`, the parts in the kernel threads by
+    station._aot.run_each), its numbers those of the columns propagated together, bit for bit.
     setup: (sy, gx, members, h) of a complex-step batch the caller has set up already (the
     model's `_setup` of it; members: the nominal's and each column's batch member; h: their
     steps), so that it is not set up twice; else that of a batch of `prop`'s own."""
@@ -304,9 +289,11 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | N
     dxs, dws = np.empty((P, n1, 8, cp)), np.empty((P, n1, 4, cp))
     Tgp = parts_of(Tg, -1)
     djac_o = c(np.moveaxis(Tgp[:, G_JACO:G_P], 1, 2).reshape(P, cp, 2, 4))
-    _run(propagate_tangent_parts, phi, gam1, gam2, gam3, jac, dc, g, x0, parts_of(dphi, 0, sp),
-         parts_of(dgam1, 0, sp), parts_of(dgam2, 0, sp), parts_of(dgam3, 0, sp), parts_of(djac, 0, sp),
-         parts_of(ddc, -1), Tgp, djac_o, parts_of(dx0, -1), int(grid.n_steps), xs, ws, dxs, dws)
+    per_part = (parts_of(dphi, 0, sp), parts_of(dgam1, 0, sp), parts_of(dgam2, 0, sp), parts_of(dgam3, 0, sp),
+                parts_of(djac, 0, sp), parts_of(ddc, -1), Tgp, djac_o, parts_of(dx0, -1))
+    _run_each(propagate_general_tangent,
+              [(phi, gam1, gam2, gam3, jac, dc, g, x0) + tuple(a[k] for a in per_part)
+               + (int(grid.n_steps), xs[k], ws[k], dxs[k], dws[k]) for k in range(P)])
     dx, dw = np.empty((n1, 8, nc)), np.empty((n1, 4, nc))
     for k, gr in enumerate(groups):
         dx[:, :, gr] = dxs[k, :, :, :len(gr)]
@@ -315,14 +302,6 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | N
 
 
 # -- the outputs ---------------------------------------------------------------------------------
-
-OUTPUT_CHUNK = 40
-"""Samples per task of `observe_general_tangent` (the tasks divide between the kernel threads)."""
-
-
-def output_tasks(n_samples: int) -> int:
-    """The number of `observe_general_tangent`'s tasks for n_samples samples."""
-    return (n_samples + OUTPUT_CHUNK - 1) // OUTPUT_CHUNK
 
 
 @numba.njit(cache=True, nogil=True)
@@ -467,7 +446,7 @@ def exact_output_tangent(x, Tx, qdd, Tqdd, g, Tg, c_mb, Tc_mb, bias, Tbias, y, T
     _imu_at_tangent(p, Tp, wk, tk, c_mb, Tc_mb, bias, Tbias, y, Ty)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def observe_general_tangent(xs, ws, Txs, Tws, A, TA, Minv, TMinv, pos, Tpos, R_l, TR_l, c_mb, Tc_mb, bias, Tbias,
                             R_o, TR_o, grav, g, Tg, y, Ty, lo, hi):
     """`forcing.observe_general` for one member (real) with its tangent: the outputs y (N, 6) of
@@ -477,8 +456,8 @@ def observe_general_tangent(xs, ws, Txs, Tws, A, TA, Minv, TMinv, pos, Tpos, R_l
     (3, 3, C), Tbias (6, C), TR_o (C), Tg (G_LEN, C): eq. (6) with the lateral length R_l, plus
     kappa (y_exact - y_lin,R_o) (forcing's module docstring).
 
-    lo, hi: the tasks lo..hi-1 of `output_tasks(N)` (all: 0, output_tasks(N)), each OUTPUT_CHUNK
-    samples; disjoint ranges may run at once (station._aot runs its serial twin that way)."""
+    lo, hi: the samples lo..hi-1 (all: 0, N), filled only there, so that disjoint ranges may run
+    at once (`observe_tangent`: in the kernel threads by station._aot.run_each)."""
     n_s = xs.shape[0]
     nc = Txs.shape[2]
     kappa = g[G_KAPPA]
@@ -489,7 +468,7 @@ def observe_general_tangent(xs, ws, Txs, Tws, A, TA, Minv, TMinv, pos, Tpos, R_l
         borrow(Tbias), borrow(TR_o)
     g_, Tg_ = borrow(g), borrow(Tg)
     xm, ym, zm = pos[0], pos[1], pos[2]
-    for task in numba.prange(lo, hi):
+    if hi > lo:
         wk = _work(np.float64)
         tk = tangent_work(nc)
         qdd = np.empty(4)
@@ -504,7 +483,7 @@ def observe_general_tangent(xs, ws, Txs, Tws, A, TA, Minv, TMinv, pos, Tpos, R_l
         Tacc = np.empty(nc)
         Tv = np.empty(nc)
         Tdl = np.empty(nc)
-        for n in range(task * OUTPUT_CHUNK, min((task + 1) * OUTPUT_CHUNK, n_s)):
+        for n in range(lo, min(hi, n_s)):
             x, w, Tx, Tw, yn = xs_[n], ws_[n], Txs_[n], Tws_[n], y_[n]
             observe_sample(x, w, A_, Minv_, pos_, R_l, c_mb_, bias_, R_o, grav, qdd, ob, fb, yn)
             for i in range(4):
@@ -540,4 +519,18 @@ def observe_general_tangent(xs, ws, Txs, Tws, A, TA, Minv, TMinv, pos, Tpos, R_l
             for i in range(6):
                 for c in range(nc):
                     Ty_[i, c, n] = Tyl[i, c]
+    return y, Ty
+
+
+def observe_tangent(xs, ws, Txs, Tws, member_args: tuple, y: np.ndarray, Ty: np.ndarray, parts: int | None = None):
+    """`observe_general_tangent` of every sample, the samples in `parts` ranges at once (default the
+    kernel threads, one in a joint fit's swing thread); member_args: its arguments A .. Tg."""
+    from .. import _aot
+    n = xs.shape[0]
+    if parts is None:
+        parts = 1 if _aot.in_swing_thread() else _aot.kernel_threads()
+    parts = max(1, min(parts, n))
+    cuts = [n * k // parts for k in range(parts + 1)]
+    _run_each(observe_general_tangent, [(xs, ws, Txs, Tws) + tuple(member_args) + (y, Ty, a, b)
+                                        for a, b in zip(cuts, cuts[1:])])
     return y, Ty

@@ -15,7 +15,7 @@ Scalar = float | complex | np.ndarray
 """Arguments may be complex (the estimator takes complex-step derivatives through these), and
 arrays (B,) of a batch: the results are then (B, rows, cols)."""
 
-SOURCE_HASH = "d47ac19cd1cfd459c1cc0c6eb72220e10a195f97e988ec7faa21ba2989586362"
+SOURCE_HASH = "3564facda3cf9b17c765a64ea3ca129a65f94f86bbb9c9db6993cdef9dccb34d"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'

@@ -13,14 +13,8 @@ import numpy as np
 
 from .complexstep import casin, catan, ccos, csin, csqrt
 
-SOURCE_HASH = "d47ac19cd1cfd459c1cc0c6eb72220e10a195f97e988ec7faa21ba2989586362"
+SOURCE_HASH = "3564facda3cf9b17c765a64ea3ca129a65f94f86bbb9c9db6993cdef9dccb34d"
 """SHA-256 of station/model/derive.py when this file was generated."""
-
-
-KINEMATICS_TANGENT_ROWS = 30
-"""Rows of exact_kinematics_tangent's work array tw."""
-DEPENDENT_TANGENT_ROWS = 10
-"""Rows of exact_dependent_tangent's work array tw."""
 
 
 @numba.njit(cache=True)
@@ -150,8 +144,8 @@ def exact_dependent(q, p, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def exact_kinematics_tangent(x, xd, p, Tx, Txd, Tp, O, JO, dJO, RIB, Jw, dJw, TO, TJO, TdJO, TRIB, TJw, TdJw, tw):
-    """exact_kinematics, and its tangent. With the tangents T<name> (shape + (C,)) of the inputs, the outputs' tangents; tw (30, C): work."""
+def exact_kinematics_tangent(x, xd, p, Tx, Txd, Tp, O, JO, dJO, RIB, Jw, dJw, TO, TJO, TdJO, TRIB, TJw, TdJw):
+    """exact_kinematics, and its tangent. With the tangents T<name> (shape + (C,)) of the inputs, the outputs' tangents."""
     R = x[0]
     sigma = x[1]
     tau = x[2]
@@ -290,180 +284,97 @@ def exact_kinematics_tangent(x, xd, p, Tx, Txd, Tp, O, JO, dJO, RIB, Jw, dJw, TO
     v_28 = -u_8
     v_29 = -u_7
     v_30 = -phi_d*t_19
-    nc = tw.shape[1]
+    nc = TO.shape[-1]
     for c in range(nc):
-        tw[0, c] = t_4*Tx[1, c]
-    for c in range(nc):
-        tw[1, c] = Tx[0, c] + Tp[0, c]
-    for c in range(nc):
-        tw[2, c] = t_1*tw[0, c] + t_0*tw[1, c]
-    for c in range(nc):
-        tw[3, c] = t_8*Tx[2, c]
-    for c in range(nc):
-        tw[4, c] = v_0*Tx[1, c]
-    for c in range(nc):
-        tw[5, c] = t_4*tw[1, c] + t_1*tw[4, c]
-    for c in range(nc):
-        tw[6, c] = t_5*tw[3, c] + t_3*tw[5, c]
-    for c in range(nc):
-        tw[7, c] = -tw[6, c]
-    for c in range(nc):
-        tw[8, c] = v_1*Tx[2, c]
-    for c in range(nc):
-        tw[9, c] = t_8*tw[5, c] + t_5*tw[8, c]
-    for c in range(nc):
-        tw[10, c] = t_4*tw[3, c] + t_3*tw[4, c]
-    for c in range(nc):
-        tw[11, c] = t_3*tw[2, c] + t_2*tw[3, c]
-    for c in range(nc):
-        tw[12, c] = t_8*tw[4, c] + t_4*tw[8, c]
-    for c in range(nc):
-        tw[13, c] = t_8*tw[2, c] + t_2*tw[8, c]
-    for c in range(nc):
-        tw[14, c] = t_3*tw[0, c] + t_0*tw[3, c]
-    for c in range(nc):
-        tw[15, c] = t_8*tw[0, c] + t_0*tw[8, c]
-    for c in range(nc):
-        tw[16, c] = u_0*Tx[3, c]
-    for c in range(nc):
-        tw[17, c] = v_2*Tx[4, c]
-    for c in range(nc):
-        tw[18, c] = t_16*Tx[3, c]
-    for c in range(nc):
-        tw[19, c] = v_3*Tx[5, c]
-    for c in range(nc):
-        tw[20, c] = t_17*Tx[4, c]
-    for c in range(nc):
-        tw[21, c] = t_19*Tx[5, c]
-    for c in range(nc):
-        tw[22, c] = t_21*tw[16, c] + t_16*tw[21, c]
-    for c in range(nc):
-        tw[23, c] = t_21*tw[18, c] + t_18*tw[21, c]
-    for c in range(nc):
-        tw[24, c] = t_19*tw[16, c] + t_16*tw[19, c]
-    for c in range(nc):
-        tw[25, c] = -tw[20, c]
-    for c in range(nc):
-        tw[26, c] = t_21*tw[17, c] + t_17*tw[21, c]
-    for c in range(nc):
-        tw[27, c] = t_19*tw[17, c] + t_17*tw[19, c]
-    for c in range(nc):
-        tw[28, c] = theta_d*Txd[3, c] + psi_d*Txd[4, c]
-    for c in range(nc):
-        tw[29, c] = theta_d*tw[21, c] + t_21*Txd[4, c]
-    for c in range(nc):
-        TO[0, c] = tw[2, c]
-    for c in range(nc):
-        TO[1, c] = tw[7, c]
-    for c in range(nc):
-        TO[2, c] = tw[9, c]
-    for c in range(nc):
-        TJO[0, 0, c] = tw[0, c]
-    for c in range(nc):
-        TJO[0, 1, c] = tw[5, c]
-    for c in range(nc):
+        d_0 = t_4*Tx[1, c]
+        d_1 = Tx[0, c] + Tp[0, c]
+        d_2 = t_1*d_0 + t_0*d_1
+        d_3 = t_8*Tx[2, c]
+        d_4 = v_0*Tx[1, c]
+        d_5 = t_4*d_1 + t_1*d_4
+        d_6 = t_5*d_3 + t_3*d_5
+        d_7 = -d_6
+        d_8 = v_1*Tx[2, c]
+        d_9 = t_8*d_5 + t_5*d_8
+        d_10 = t_4*d_3 + t_3*d_4
+        d_11 = t_3*d_2 + t_2*d_3
+        d_12 = t_8*d_4 + t_4*d_8
+        d_13 = t_8*d_2 + t_2*d_8
+        d_14 = t_3*d_0 + t_0*d_3
+        d_15 = t_8*d_0 + t_0*d_8
+        d_16 = u_0*Tx[3, c]
+        d_17 = v_2*Tx[4, c]
+        d_18 = t_16*Tx[3, c]
+        d_19 = v_3*Tx[5, c]
+        d_20 = t_17*Tx[4, c]
+        d_21 = t_19*Tx[5, c]
+        d_22 = t_21*d_16 + t_16*d_21
+        d_23 = t_21*d_18 + t_18*d_21
+        d_24 = t_19*d_16 + t_16*d_19
+        d_25 = -d_20
+        d_26 = t_21*d_17 + t_17*d_21
+        d_27 = t_19*d_17 + t_17*d_19
+        d_28 = theta_d*Txd[3, c] + psi_d*Txd[4, c]
+        d_29 = theta_d*d_21 + t_21*Txd[4, c]
+        TO[0, c] = d_2
+        TO[1, c] = d_7
+        TO[2, c] = d_9
+        TJO[0, 0, c] = d_0
+        TJO[0, 1, c] = d_5
         TJO[0, 2, c] = 0.0
-    for c in range(nc):
         TJO[0, 3, c] = 0.0
-    for c in range(nc):
         TJO[0, 4, c] = 0.0
-    for c in range(nc):
         TJO[0, 5, c] = 0.0
-    for c in range(nc):
-        TJO[1, 0, c] = -tw[10, c]
-    for c in range(nc):
-        TJO[1, 1, c] = tw[11, c]
-    for c in range(nc):
-        TJO[1, 2, c] = -tw[9, c]
-    for c in range(nc):
+        TJO[1, 0, c] = -d_10
+        TJO[1, 1, c] = d_11
+        TJO[1, 2, c] = -d_9
         TJO[1, 3, c] = 0.0
-    for c in range(nc):
         TJO[1, 4, c] = 0.0
-    for c in range(nc):
         TJO[1, 5, c] = 0.0
-    for c in range(nc):
-        TJO[2, 0, c] = tw[12, c]
-    for c in range(nc):
-        TJO[2, 1, c] = -tw[13, c]
-    for c in range(nc):
-        TJO[2, 2, c] = tw[7, c]
-    for c in range(nc):
+        TJO[2, 0, c] = d_12
+        TJO[2, 1, c] = -d_13
+        TJO[2, 2, c] = d_7
         TJO[2, 3, c] = 0.0
-    for c in range(nc):
         TJO[2, 4, c] = 0.0
-    for c in range(nc):
         TJO[2, 5, c] = 0.0
-    for c in range(nc):
-        TdJO[0, c] = v_4*Txd[0, c] + v_5*Txd[1, c] + v_6*tw[2, c] + u_3*tw[4, c]
-    for c in range(nc):
-        TdJO[1, c] = v_7*Txd[0, c] + v_8*Txd[1, c] + u_4*tw[12, c] + u_5*tw[13, c] + u_3*tw[14, c] + u_6*tw[6, c] + v_9*Txd[2, c]
-    for c in range(nc):
-        TdJO[2, c] = v_10*Txd[0, c] + v_11*Txd[1, c] + u_4*tw[10, c] + u_5*tw[11, c] + v_12*tw[15, c] + v_13*tw[9, c] + v_14*Txd[2, c]
-    for c in range(nc):
-        TRIB[0, 0, c] = t_17*tw[16, c] + t_16*tw[17, c]
-    for c in range(nc):
-        TRIB[0, 1, c] = v_15*tw[18, c] + u_0*tw[19, c] + t_22*tw[20, c] + t_20*tw[22, c]
-    for c in range(nc):
-        TRIB[0, 2, c] = t_24*tw[20, c] + tw[23, c] + t_20*tw[24, c]
-    for c in range(nc):
-        TRIB[1, 0, c] = t_18*tw[17, c] + t_17*tw[18, c]
-    for c in range(nc):
-        TRIB[1, 1, c] = t_23*tw[20, c] + t_20*tw[23, c] + tw[24, c]
-    for c in range(nc):
-        TRIB[1, 2, c] = u_7*tw[18, c] + v_16*tw[19, c] + v_17*tw[20, c] + -tw[22, c]
-    for c in range(nc):
-        TRIB[2, 0, c] = tw[25, c]
-    for c in range(nc):
-        TRIB[2, 1, c] = tw[26, c]
-    for c in range(nc):
-        TRIB[2, 2, c] = tw[27, c]
-    for c in range(nc):
+        TdJO[0, c] = v_4*Txd[0, c] + v_5*Txd[1, c] + v_6*d_2 + u_3*d_4
+        TdJO[1, c] = v_7*Txd[0, c] + v_8*Txd[1, c] + u_4*d_12 + u_5*d_13 + u_3*d_14 + u_6*d_6 + v_9*Txd[2, c]
+        TdJO[2, c] = v_10*Txd[0, c] + v_11*Txd[1, c] + u_4*d_10 + u_5*d_11 + v_12*d_15 + v_13*d_9 + v_14*Txd[2, c]
+        TRIB[0, 0, c] = t_17*d_16 + t_16*d_17
+        TRIB[0, 1, c] = v_15*d_18 + u_0*d_19 + t_22*d_20 + t_20*d_22
+        TRIB[0, 2, c] = t_24*d_20 + d_23 + t_20*d_24
+        TRIB[1, 0, c] = t_18*d_17 + t_17*d_18
+        TRIB[1, 1, c] = t_23*d_20 + t_20*d_23 + d_24
+        TRIB[1, 2, c] = u_7*d_18 + v_16*d_19 + v_17*d_20 + -d_22
+        TRIB[2, 0, c] = d_25
+        TRIB[2, 1, c] = d_26
+        TRIB[2, 2, c] = d_27
         TJw[0, 0, c] = 0.0
-    for c in range(nc):
         TJw[0, 1, c] = 0.0
-    for c in range(nc):
         TJw[0, 2, c] = 0.0
-    for c in range(nc):
-        TJw[0, 3, c] = tw[25, c]
-    for c in range(nc):
+        TJw[0, 3, c] = d_25
         TJw[0, 4, c] = 0.0
-    for c in range(nc):
         TJw[0, 5, c] = 0.0
-    for c in range(nc):
         TJw[1, 0, c] = 0.0
-    for c in range(nc):
         TJw[1, 1, c] = 0.0
-    for c in range(nc):
         TJw[1, 2, c] = 0.0
-    for c in range(nc):
-        TJw[1, 3, c] = tw[26, c]
-    for c in range(nc):
-        TJw[1, 4, c] = tw[19, c]
-    for c in range(nc):
+        TJw[1, 3, c] = d_26
+        TJw[1, 4, c] = d_19
         TJw[1, 5, c] = 0.0
-    for c in range(nc):
         TJw[2, 0, c] = 0.0
-    for c in range(nc):
         TJw[2, 1, c] = 0.0
-    for c in range(nc):
         TJw[2, 2, c] = 0.0
-    for c in range(nc):
-        TJw[2, 3, c] = tw[27, c]
-    for c in range(nc):
-        TJw[2, 4, c] = -tw[21, c]
-    for c in range(nc):
+        TJw[2, 3, c] = d_27
+        TJw[2, 4, c] = -d_21
         TJw[2, 5, c] = 0.0
-    for c in range(nc):
-        TdJw[0, c] = v_18*tw[17, c] + v_19*tw[28, c]
-    for c in range(nc):
-        TdJw[1, c] = v_20*Txd[5, c] + v_21*Txd[3, c] + v_22*tw[20, c] + u_8*tw[27, c] + v_23*tw[29, c]
-    for c in range(nc):
-        TdJw[2, c] = v_24*Txd[5, c] + v_25*Txd[3, c] + v_26*tw[19, c] + v_27*tw[20, c] + v_28*tw[26, c] + v_29*tw[28, c] + v_30*Txd[4, c]
+        TdJw[0, c] = v_18*d_17 + v_19*d_28
+        TdJw[1, c] = v_20*Txd[5, c] + v_21*Txd[3, c] + v_22*d_20 + u_8*d_27 + v_23*d_29
+        TdJw[2, c] = v_24*Txd[5, c] + v_25*Txd[3, c] + v_26*d_19 + v_27*d_20 + v_28*d_26 + v_29*d_28 + v_30*Txd[4, c]
 
 
 @numba.njit(cache=True, nogil=True)
-def exact_dependent_tangent(q, p, Tq, Tp, out, Tout, tw):
-    """exact_dependent, and its tangent. With the tangents T<name> (shape + (C,)) of the inputs, the outputs' tangents; tw (10, C): work."""
+def exact_dependent_tangent(q, p, Tq, Tp, out, Tout):
+    """exact_dependent, and its tangent. With the tangents T<name> (shape + (C,)) of the inputs, the outputs' tangents."""
     sigma = q[0]
     tau = q[1]
     psi = q[2]
@@ -517,28 +428,17 @@ def exact_dependent_tangent(q, p, Tq, Tp, out, Tout, tw):
     v_15 = u_13*u_16
     v_16 = -u_12*u_16
     v_17 = -u_16*(t_0*u_12 + t_7*u_13)
-    nc = tw.shape[1]
+    nc = Tout.shape[-1]
     for c in range(nc):
-        tw[0, c] = v_0*Tq[2, c]
-    for c in range(nc):
-        tw[1, c] = t_0*Tq[2, c]
-    for c in range(nc):
-        tw[2, c] = t_3*Tq[0, c]
-    for c in range(nc):
-        tw[3, c] = v_1*Tq[0, c]
-    for c in range(nc):
-        tw[4, c] = u_0*tw[3, c] + u_2*Tq[1, c]
-    for c in range(nc):
-        tw[5, c] = t_4*tw[0, c] + t_2*tw[1, c] + t_1*tw[2, c] + t_0*tw[4, c]
-    for c in range(nc):
-        tw[6, c] = u_3*Tq[3, c]
-    for c in range(nc):
-        tw[7, c] = t_6*tw[1, c] + t_1*tw[6, c]
-    for c in range(nc):
-        tw[8, c] = v_2*tw[0, c] + v_3*tw[2, c] + v_4*tw[3, c] + v_5*tw[4, c] + v_6*tw[6, c] + v_7*tw[7, c] + v_8*Tq[1, c] + v_9*Tq[3, c]
-    for c in range(nc):
-        tw[9, c] = v_10*tw[4, c] + v_11*tw[5, c] + v_12*tw[8, c]
-    for c in range(nc):
-        Tout[0, c] = v_13*Tp[0, c] + v_14*Tp[1, c] + v_15*tw[0, c] + v_16*tw[7, c] + v_17*tw[9, c]
-    for c in range(nc):
-        Tout[1, c] = -tw[9, c]
+        d_0 = v_0*Tq[2, c]
+        d_1 = t_0*Tq[2, c]
+        d_2 = t_3*Tq[0, c]
+        d_3 = v_1*Tq[0, c]
+        d_4 = u_0*d_3 + u_2*Tq[1, c]
+        d_5 = t_4*d_0 + t_2*d_1 + t_1*d_2 + t_0*d_4
+        d_6 = u_3*Tq[3, c]
+        d_7 = t_6*d_1 + t_1*d_6
+        d_8 = v_2*d_0 + v_3*d_2 + v_4*d_3 + v_5*d_4 + v_6*d_6 + v_7*d_7 + v_8*Tq[1, c] + v_9*Tq[3, c]
+        d_9 = v_10*d_4 + v_11*d_5 + v_12*d_8
+        Tout[0, c] = v_13*Tp[0, c] + v_14*Tp[1, c] + v_15*d_0 + v_16*d_7 + v_17*d_9
+        Tout[1, c] = -d_9
