@@ -434,6 +434,16 @@ def exact_equations() -> ExactEquations:
     return ExactEquations(mass, bias, f, A, a, J, W, (Ji, ci), exact_equations_dependent(kin))
 
 
+def _numba_code(e) -> str:
+    """The expression e as numba source: numpy's functions, and sin, cos, sqrt, asin and atan
+    through station.model.complexstep (first order in a complex step's tiny imaginary part, at
+    half the transcendentals or fewer)."""
+    text = sp.printing.pycode(e).replace("math.", "np.")
+    for f in ("sin", "cos", "sqrt", "asin", "atan"):
+        text = text.replace(f"np.{f}(", f"c{f}(")
+    return text
+
+
 def _numba_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
                   outputs: Sequence[tuple[str, sp.Matrix]], doc: str) -> str:
     """A numba function filling output arrays from input arrays, the expressions shared by CSE.
@@ -448,24 +458,14 @@ def _numba_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Symbol]]],
     for arg, syms in inputs:
         for k, sym in enumerate(syms):
             lines.append(f"    {sym} = {arg}[{k}]")
-    printer = sp.printing.pycode
-
-    def code(e):
-        # sin, cos, sqrt, asin and atan through station.model.complexstep: first order in a complex
-        # step's tiny imaginary part, at half the transcendentals or fewer
-        text = printer(e).replace("math.", "np.")
-        for f in ("sin", "cos", "sqrt", "asin", "atan"):
-            text = text.replace(f"np.{f}(", f"c{f}(")
-        return text
-
     for sym, e in replacements:
-        lines.append(f"    {sym} = {code(e)}")
+        lines.append(f"    {sym} = {_numba_code(e)}")
     it = iter(reduced)
     for out, mat in outputs:
         for i in range(mat.rows):
             for j in range(mat.cols):
                 idx = f"{i}, {j}" if mat.cols > 1 else f"{i}"
-                lines.append(f"    {out}[{idx}] = {code(next(it))}")
+                lines.append(f"    {out}[{idx}] = {_numba_code(next(it))}")
     return "\n".join(lines) + "\n"
 
 
@@ -518,14 +518,7 @@ def _numba_tangent_source(name: str, inputs: Sequence[tuple[str, Sequence[sp.Sym
     parts = [partials(e) for _, e in targets]
     flat = [pd for ps in parts for _, pd in ps]
     extra, flat_reduced = sp.cse(flat, symbols=sp.numbered_symbols("u_"), optimizations="basic")
-    printer = sp.printing.pycode
-
-    def code(e):
-        text = printer(e).replace("math.", "np.")
-        for f in ("sin", "cos", "sqrt", "asin", "atan"):
-            text = text.replace(f"np.{f}(", f"c{f}(")
-        return text
-
+    code = _numba_code
     lines = list(body)
     for sym, e in extra:
         lines.append(f"    {sym} = {code(e)}")

@@ -15,7 +15,7 @@ Scalar = float | complex | np.ndarray
 """Arguments may be complex (the estimator takes complex-step derivatives through these), and
 arrays (B,) of a batch: the results are then (B, rows, cols)."""
 
-SOURCE_HASH = "3564facda3cf9b17c765a64ea3ca129a65f94f86bbb9c9db6993cdef9dccb34d"
+SOURCE_HASH = "26e8b27b54515fc16b2b49fa673723f198e6f912ab2017b7c7a998f368e0f644"
 """SHA-256 of station/model/derive.py when this file was generated."""
 
 R_SECOND_ORDER = '-d**2*psi**2/(2*R_o)'
