@@ -216,9 +216,9 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     return xs, ws, dxs, dws
 
 
-def column_parts(n_columns: int, n_system: int, parts: int) -> list[list[int]]:
-    """The columns 0..n_columns-1 (the system's n_system first) dealt to `parts` parts in turn, so
-    that each part holds about as many system columns (the costly ones) as the others."""
+def column_parts(n_columns: int, parts: int) -> list[list[int]]:
+    """The columns 0..n_columns-1 (the system's first) dealt to `parts` parts in turn, so that each
+    part holds about as many system columns (the costly ones) as the others."""
     parts = max(1, min(parts, n_columns))
     return [list(range(k, n_columns, parts)) for k in range(parts)]
 
@@ -264,7 +264,7 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | N
     nc = len(prop)
     if parts is None:
         parts = 1 if _aot.in_swing_thread() else _aot.kernel_threads()
-    groups = column_parts(nc, ns, parts)
+    groups = column_parts(nc, parts)
     P = len(groups)
     cp = max(len(gr) for gr in groups)
     sp = max(sum(1 for c in gr if c < ns) for gr in groups)
