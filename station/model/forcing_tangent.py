@@ -265,40 +265,23 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | N
     if parts is None:
         parts = 1 if _aot.in_swing_thread() else _aot.kernel_threads()
     groups = column_parts(nc, parts)
-    P = len(groups)
-    cp = max(len(gr) for gr in groups)
-    sp = max(sum(1 for c in gr if c < ns) for gr in groups)
-    # each part's columns, padded with zero columns to cp (a zero column's tangent is zero)
-    idx = np.array([gr + [-1] * (cp - len(gr)) for gr in groups], dtype=np.int64)
-
-    def parts_of(a, axis, n=None):
-        """(P, ...) of a's columns per part: the column axis is `axis` of a (0 or the last)."""
-        sel = idx if n is None else idx[:, :n]
-        ok = sel >= 0
-        if axis == 0:
-            out = a[np.maximum(sel, 0)]                            # (P, n, ...)
-            out[~ok] = 0.0
-        else:
-            out = np.moveaxis(a[..., np.maximum(sel, 0)], -2, 0)   # (P, ..., n)
-            for k in range(P):
-                out[k][..., ~ok[k]] = 0.0
-        return np.ascontiguousarray(out)
-
     c = np.ascontiguousarray
-    xs, ws = np.empty((P, n1, 8)), np.empty((P, n1, 4))
-    dxs, dws = np.empty((P, n1, 8, cp)), np.empty((P, n1, 4, cp))
-    Tgp = parts_of(Tg, -1)
-    djac_o = c(np.moveaxis(Tgp[:, G_JACO:G_P], 1, 2).reshape(P, cp, 2, 4))
-    per_part = (parts_of(dphi, 0, sp), parts_of(dgam1, 0, sp), parts_of(dgam2, 0, sp), parts_of(dgam3, 0, sp),
-                parts_of(djac, 0, sp), parts_of(ddc, -1), Tgp, djac_o, parts_of(dx0, -1))
-    _run_each(propagate_general_tangent,
-              [(phi, gam1, gam2, gam3, jac, dc, g, x0) + tuple(a[k] for a in per_part)
-               + (int(grid.n_steps), xs[k], ws[k], dxs[k], dws[k]) for k in range(P)])
+    calls, out = [], []
+    for gr in groups:   # each part's own columns, the system's first (they come first in prop)
+        sys_ = [k for k in gr if k < ns]
+        Tgk = c(Tg[:, gr])
+        res = (np.empty((n1, 8)), np.empty((n1, 4)), np.empty((n1, 8, len(gr))), np.empty((n1, 4, len(gr))))
+        calls.append((phi, gam1, gam2, gam3, jac, dc, g, x0, c(dphi[sys_]), c(dgam1[sys_]), c(dgam2[sys_]),
+                      c(dgam3[sys_]), c(djac[sys_]), c(ddc[:, gr]), Tgk, c(Tgk[G_JACO:G_P].T.reshape(len(gr), 2, 4)),
+                      c(dx0[:, gr]), int(grid.n_steps)) + res)
+        out.append(res)
+    _run_each(propagate_general_tangent, calls)
     dx, dw = np.empty((n1, 8, nc)), np.empty((n1, 4, nc))
-    for k, gr in enumerate(groups):
-        dx[:, :, gr] = dxs[k, :, :, :len(gr)]
-        dw[:, :, gr] = dws[k, :, :, :len(gr)]
-    return xs[0], ws[0], dx, dw
+    for gr, (_, _, dxk, dwk) in zip(groups, out):
+        dx[:, :, gr] = dxk
+        dw[:, :, gr] = dwk
+    xs, ws = out[0][0], out[0][1]
+    return xs, ws, dx, dw
 
 
 # -- the outputs ---------------------------------------------------------------------------------
