@@ -286,3 +286,26 @@ def test_memory_per_sample_of_a_fit_is_bounded(monkeypatch):
     fit(short, rig, model=MODEL)  # kernels compiled / loaded outside the measurement
     slope = (_peak(long, rig) - _peak(short, rig)) / (len(long) - len(short))
     assert 0 < slope < BYTES_PER_SAMPLE, f"{slope:.0f} B per sample"
+
+
+def test_coloured_middle_lag_sums_are_the_fft_product(evaluated, monkeypatch):
+    """The direct lag sums (correlation length up to DIRECT_LAGS) and the FFT convolution give the
+    same middle term: white-ish residuals (short L) and the start values' coloured ones (long L),
+    with a channel's samples missing."""
+    from station.estimation import solver
+    model, prob, ps, free, y0, S = evaluated
+    v = prob.residuals(y0)
+    R = prob.noise_var(v)
+    mask = prob.mask.copy()
+    mask[100:130, 2] = False
+    mask[7, 4] = False
+    rng = np.random.default_rng(5)
+    white = rng.normal(size=v.shape) * np.sqrt(R) * mask
+    for resid, m in ((white, mask), (white, prob.mask), (v * mask, mask)):
+        Ls = [a.size - 1 for a in solver._acf_kernels(resid, prob.noise_var(resid), m) if a is not None]
+        monkeypatch.setattr(solver, "DIRECT_LAGS", 10 ** 6)
+        direct = coloured_middle(S, resid, prob.noise_var(resid), m)
+        monkeypatch.setattr(solver, "DIRECT_LAGS", -1)
+        fft = coloured_middle(S, resid, prob.noise_var(resid), m)
+        assert _rel(direct, fft) < 1e-12, Ls
+    assert max(Ls) > 32   # the start values' residuals take the FFT path by default

@@ -507,32 +507,58 @@ def _probe(dec, Mi: np.ndarray, g: np.ndarray, p: np.ndarray, J: float, bounds: 
     return found
 
 
-def _acf_kernel(v: np.ndarray, R: np.ndarray, mask: np.ndarray, j: int) -> np.ndarray | None:
-    """Channel j's residual autocorrelation, Bartlett-weighted, at lags 0..L (L + 1,) (coloured_middle);
-    None for an absent or nearly empty channel."""
-    nj = int(mask[:, j].sum())
-    if not np.isfinite(R[j]) or nj < 2:
-        return None
-    N = v.shape[0]
+def _acf_kernels(v: np.ndarray, R: np.ndarray, mask: np.ndarray) -> list[np.ndarray | None]:
+    """Each channel's residual autocorrelation, Bartlett-weighted, at lags 0..L_j (L_j + 1,)
+    (coloured_middle; one transform for every channel); None for an absent or nearly empty channel."""
+    N, n_ch = v.shape
+    nj = mask.sum(axis=0)
+    out: list[np.ndarray | None] = [None] * n_ch
+    use = [j for j in range(n_ch) if np.isfinite(R[j]) and nj[j] >= 2]
+    if not use:
+        return out
     nfft = 1 << int(np.ceil(np.log2(2 * N)))
-    vj = v[:, j] * mask[:, j]
-    fv = np.fft.rfft(vj, nfft)
-    acf = np.fft.irfft(np.abs(fv) ** 2, nfft)[:N] / nj
-    small = np.nonzero(np.abs(acf[1:]) < 2.0 / np.sqrt(nj) * acf[0])[0]
-    first = int(small[0]) + 1 if small.size else N
-    L = int(min(max(4 * first, 1), N // 4))
-    lags = np.arange(L + 1)
-    return acf[:L + 1] * (1.0 - lags / (L + 1.0))
+    fv = np.fft.rfft(v[:, use] * mask[:, use], nfft, axis=0)
+    acfs = np.fft.irfft(np.abs(fv) ** 2, nfft, axis=0)[:N] / nj[use]
+    for i, j in enumerate(use):
+        acf = acfs[:, i]
+        small = np.nonzero(np.abs(acf[1:]) < 2.0 / np.sqrt(nj[j]) * acf[0])[0]
+        first = int(small[0]) + 1 if small.size else N
+        L = int(min(max(4 * first, 1), N // 4))
+        lags = np.arange(L + 1)
+        out[j] = acf[:L + 1] * (1.0 - lags / (L + 1.0))
+    return out
+
+
+def _lag_sum(Sj: np.ndarray, acf: np.ndarray) -> np.ndarray:
+    """U (n, N), U_i = sum_{k=1..L} acf[k] S_{i-k} (the terms with i - k < 0 absent), for a
+    C-contiguous Sj (n, N): shifted sums along the flattened rows (one contiguous pass per lag, not
+    n strided ones), then the first L columns, which those mix with the row before, summed again."""
+    n, N = Sj.shape
+    L = min(acf.size - 1, N - 1)
+    flat = Sj.reshape(-1)
+    U = np.zeros(n * N)
+    for k in range(1, L + 1):
+        U[k:] += acf[k] * flat[:-k]
+    U = U.reshape(n, N)
+    for i in range(L):
+        U[:, i] = Sj[:, :i][:, ::-1] @ acf[1:i + 1] if i else 0.0
+    return U
 
 
 COLOURED_BYTES = 4e6
 """`coloured_middle` transforms as many parameters at a time as keep its temporaries within this
 many bytes [bytes] (at least 4): a 30 s swing's all at once, a long record's a few."""
 
+DIRECT_LAGS = 32
+"""A channel whose correlation length L is at most this many lags gets `coloured_middle`'s lag
+sums directly (L shifted sums and two products), a longer one FFT convolutions. White residuals
+give L = 4 to 8 (four times the first lag below the noise): a 30 s swing's middle term took 2.2 ms
+by FFT (rfft, irfft and a product per channel), 1.0 ms by the lag sums, on this project's machine."""
+
 
 def coloured_middle(S, v, R, mask, rows: int | None = None):
     """Middle term sum_j (1/R_j^2) S_j^T T(rho_j) S_j of the coloured-residual covariance
-    Cov_c = Mi^+ [middle] Mi^+ (Morelli & Klein), via FFT convolutions.
+    Cov_c = Mi^+ [middle] Mi^+ (Morelli & Klein), by lag sums (L <= DIRECT_LAGS) or FFT convolutions.
 
     The residual autocorrelation of each channel is used up to a lag L (its correlation length:
     four times the first lag where |rho(k)/rho(0)| < 2/sqrt(N), at most N/4) with Bartlett weights
@@ -545,13 +571,18 @@ def coloured_middle(S, v, R, mask, rows: int | None = None):
     n = S.shape[0]
     mid = np.zeros((n, n))
     N = v.shape[0]
-    for j in range(v.shape[1]):
-        acf = _acf_kernel(v, R, mask, j)
+    for j, acf in enumerate(_acf_kernels(v, R, mask)):
         if acf is None:
             continue
         L = acf.size - 1
+        Sj = S[:, :, j] if mask[:, j].all() else S[:, :, j] * mask[None, :, j]
+        if L <= DIRECT_LAGS:
+            # S_j^T T S_j = rho_0 S_j S_j^T + P + P^T,  P = S_j U^T,  U_i = sum_{k=1..L} rho_k S_{j,i-k}
+            Sj = np.ascontiguousarray(Sj)
+            P = Sj @ _lag_sum(Sj, acf).T
+            mid += (acf[0] * (Sj @ Sj.T) + P + P.T) / R[j] ** 2
+            continue
         kern = np.concatenate([acf[::-1], acf[1:]])  # lags -L..L
-        Sj = S[:, :, j] * mask[None, :, j]
         m = 1 << int(np.ceil(np.log2(N + 2 * L + 1)))
         fk = np.fft.rfft(kern, m)[None]
         if rows is None:
@@ -571,7 +602,7 @@ def coloured_middle_blocks(blocks, n: int, v, R, mask):
 
     needs only the last L samples of S before each block (kept per channel): memory L n, not N n.
     Blocks are gathered to windows of at least L samples, so the FFTs stay efficient."""
-    acfs = [_acf_kernel(v, R, mask, j) for j in range(v.shape[1])]
+    acfs = _acf_kernels(v, R, mask)
     Ls = [0 if a is None else a.size - 1 for a in acfs]
     L_max = max(Ls) if Ls else 0
     mid = np.zeros((n, n))
