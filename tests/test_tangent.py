@@ -99,3 +99,52 @@ def test_subset_of_free_parameters_and_no_structure():
     ps = truth_parameters(rig, preset_truth("beaver"))
     assert_same_sensitivities(prob, ps, ["bias_q", "psi_0", "theta_dot_0", "rho_z_M"])
     assert_same_sensitivities(prob, ps, ["Iz_B", "bias_r"])
+
+
+def test_free_response_is_the_tangent_without_damping():
+    """The start values' closed form (C Phi^n by doubling, no damping, zero initial state) gives the
+    tangent kernel's outputs and initial-state sensitivities; off the grid, for an extension, or
+    beyond WHOLE_BYTES it declines (None) and the caller propagates."""
+    from station.model import get_variant
+    from station.model import linear as linear_module
+    from station.model.equations import DAMPING, INITIAL_STATE
+    rig, series = beaver_swing(0)
+    model = LinearModel()
+    prob = Problem(model, series, rig)
+    values = truth_parameters(rig, preset_truth("beaver")).values()
+    values.update({"e": 0.03, "Iyz_B": 40.0, "rho_x_M": 0.01, "rho_z_M": -0.02, "bias_q": 2e-3, "x_M": 0.1})
+    for n in DAMPING + INITIAL_STATE:
+        values[n] = 0.0
+    y_t, S_t = model.sensitivities(values, list(INITIAL_STATE), prob.t, rig, prob.grid)
+    y_f, S_f = model.free_response(values, prob.t, rig, prob.grid)
+    assert S_f.shape == (8,) + y_t.shape
+    np.testing.assert_allclose(y_f, y_t, rtol=0, atol=1e-14 * np.abs(y_t).max())
+    for i, n in enumerate(INITIAL_STATE):
+        assert np.abs(S_f[i] - S_t[i]).max() < 1e-12 * np.abs(S_t[i]).max(), n
+    # declines: samples between nodes, an extension, a record beyond WHOLE_BYTES
+    shifted = prob.t + 0.3 * prob.grid.h
+    assert model.free_response(values, shifted, rig, prob.grid) is None
+    assert get_variant("linear+nonlinear-kinematics").free_response(values, prob.t, rig, prob.grid) is None
+    old = linear_module.WHOLE_BYTES
+    try:
+        linear_module.WHOLE_BYTES = 0.0
+        assert model.free_response(values, prob.t, rig, prob.grid) is None
+    finally:
+        linear_module.WHOLE_BYTES = old
+
+
+def test_node_memo_follows_the_times_array():
+    """The nodes kept per sample-time array are found again for that array alone: another array of
+    other times, or the same array with an end point changed, gets its own."""
+    from station.model.tangent import _nodes
+    rig, series = beaver_swing(0)
+    prob = Problem(LinearModel(), series, rig)
+    t = prob.t.copy()
+    node, consecutive = _nodes(prob.grid, t)
+    assert consecutive and node[0] == 0 and node.size == t.size
+    assert _nodes(prob.grid, t)[0] is node          # the kept one
+    later = t[10:].copy()
+    node2, consecutive2 = _nodes(prob.grid, later)
+    assert consecutive2 and node2[0] == 10
+    t[-1] += 0.3 * prob.grid.h                      # an end point between nodes now
+    assert _nodes(prob.grid, t) == (None, False)

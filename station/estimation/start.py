@@ -182,7 +182,18 @@ def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, r
     count = np.zeros(6)
     mean = np.zeros((6, k + 1))
     comoment = np.zeros((6, k + 1, k + 1))
-    for a, b, y0, S in model.start_model().sensitivity_blocks(vals, names + bias_names, series.t, rig, grid):
+    start_model = model.start_model()
+    closed = start_model.free_response(vals, series.t, rig, grid)
+    if closed is not None:
+        # the linear model's closed form (C Phi^n, one record-long block), the rate biases' unit columns
+        y_free, S_free = closed
+        S_units = np.zeros((len(bias_names),) + y_free.shape)
+        for i, n in enumerate(bias_names):
+            S_units[i, :, "pqr".index(n[-1])] = 1.0
+        blocks = [(0, series.t.size, y_free, np.concatenate([S_free, S_units]))]
+    else:
+        blocks = start_model.sensitivity_blocks(vals, names + bias_names, series.t, rig, grid)
+    for a, b, y0, S in blocks:
         for c in range(6):
             m = mask[a:b, c]
             if not m.any():

@@ -127,6 +127,13 @@ class Variant(ABC):
         outputs are the same to first order: the linear model for its extensions)."""
         return self
 
+    def free_response(self, values: Mapping[str, float], t: np.ndarray, rig: Rig, grid: Grid | None = None
+                      ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Outputs y0 (N, 6) and the initial state's sensitivities S (8, N, 6) with zero damping and
+        a zero initial state (the start values' least squares), where the variant has them in closed
+        form; None (the default) sends the caller to `sensitivity_blocks`."""
+        return None
+
     def sensitivities(self, values: Mapping[str, float], free: Sequence[str], t: np.ndarray, rig: Rig,
                       grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Outputs y0 (N, 6) and exact sensitivities S (len(free), N, 6), S[k] = dy0 / d free[k].

@@ -47,6 +47,16 @@ OUTPUT_ROTATION: tuple[str, ...] = ("rho_x_M", "rho_y_M", "rho_z_M")
 OUTPUT_BIAS: tuple[str, ...] = tuple(f"bias_{k}" for k in ("p", "q", "r", "ax", "ay", "az"))
 
 
+TANGENT_MATH = {"contract", "reassoc", "nsz", "arcp"}
+"""LLVM fast-math flags of the tangent columns' products (`_qdd_tangent` here, `_mm_844`, `_mm_4`
+and `_forcing_add` of station.model.tangent: fused multiply-adds, reassociated and vectorised sums;
+never 'nnan'/'ninf', so a diverging fit still sees its NaN and inf). Only these helpers carry them:
+`propagate_tangent` and `observe_tangent`, which also compute the nominal trajectory and outputs,
+are strict, so y0 is the complex-step path's bit for bit (tests/test_tangent.py) and S differs
+from strict arithmetic's by rounding. The tangent kernel went from 1.20 to 0.96 ms for a 30 s swing
+on this project's machine; the whole kernel under the flags gained no more and moved y0 by 1.8e-15."""
+
+
 # --------------------------------------------------------------------------- eq. (4)
 
 @numba.njit(cache=True)
@@ -270,6 +280,19 @@ def observe(xs, member, A, Minv, jac, dc, pos, R_l, c_mb, bias, R_o, g):
     return y
 
 
+@numba.njit(cache=True, fastmath=TANGENT_MATH)
+def _qdd_tangent(dqdd, A, Minv, dx, dw):
+    """dqdd[:, c] = A dx[:4, c] + M^-1 dw[:, c] for the C = dw.shape[1] propagated columns (the
+    tangent of q'' = A q + M^-1 w): each row's eight coefficients held, one loop along the columns."""
+    nc = dw.shape[1]
+    for i in range(4):
+        a0, a1, a2, a3 = A[i, 0], A[i, 1], A[i, 2], A[i, 3]
+        m0, m1, m2, m3 = Minv[i, 0], Minv[i, 1], Minv[i, 2], Minv[i, 3]
+        for c in range(nc):
+            dqdd[i, c] = (((a0 * dx[0, c] + a1 * dx[1, c]) + (a2 * dx[2, c] + a3 * dx[3, c]))
+                          + ((m0 * dw[0, c] + m1 * dw[1, c]) + (m2 * dw[2, c] + m3 * dw[3, c])))
+
+
 @numba.njit(cache=True, nogil=True)
 def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_mb, bias, R_o, g,
                     dpos, dR_l, dc_mb, dbias, dest):
@@ -310,15 +333,7 @@ def observe_tangent(x, dx, A, Minv, jac, dc, dA, dMinv, djac, ddc, pos, R_l, c_m
         dxn = dx[n]
         damping_tangent(xn, dxn, jac, dc, djac, ddc, w, dw, dvx, dvy)
         observe_sample(xn, w, A, Minv, pos, R_l, c_mb, bias, R_o, g, qdd, ob, fb, y[n])
-        for i in range(4):
-            for c in range(npc):
-                dqdd[i, c] = 0.0
-        for i in range(4):
-            for j in range(4):
-                aij = A[i, j]
-                mij = Minv[i, j]
-                for c in range(npc):
-                    dqdd[i, c] += aij * dxn[j, c] + mij * dw[j, c]
+        _qdd_tangent(dqdd, A, Minv, dxn, dw)
         for c in range(ns):
             for i in range(4):
                 acc = 0.0

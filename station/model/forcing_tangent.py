@@ -40,7 +40,7 @@ from .exact_tangent import (T_A2, T_B2, T_DJO, T_DJP, T_DJQ, T_DJW, T_JI, T_JO, 
                             tangent_work)
 from .forcing import G_AO, G_EPS, G_FC, G_JACO, G_KAPPA, G_M, G_MINVO, G_MU, G_P, G_R_O
 from .propagate import _etd3_close, discretise3
-from .tangent import _forcing_add, _matmul_add, etd3_weights
+from .tangent import _forcing_add, _mm_4, _mm_844, etd3_weights
 from .unmanaged import borrow
 
 
@@ -184,11 +184,7 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
                 acc += gam1[i, k] * w[k]
             base[i] = acc
         # tangent: everything but the w_{n+1} term
-        dbase[:, :] = 0.0
-        _matmul_add(dbase, phi, dx, 0)
-        _matmul_add(dbase, b0[s], dw, 0)
-        if not first:
-            _matmul_add(dbase, bm[s], dwm, 0)
+        _mm_844(dbase, phi, dx, b0[s], dw, bm[s], dwm)   # bm of the ETD2 start is 0
         _forcing_add(dbase, dphi, x, 0)
         _forcing_add(dbase, db0[s], w, 0)
         _forcing_add(dbase, dbm[s], wm, 0)
@@ -198,8 +194,7 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
             for c in range(nc):
                 dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
         _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
-        dxp[:, :] = dbase
-        _matmul_add(dxp, bp[s], dwp, 0)
+        _mm_4(dxp, dbase, 0, bp[s], dwp)
         _forcing_add(dxp, dbp_[s], wp, 0)
         damping_tangent(xp, dxp, jac, dc, djac, ddc, wp, dwp, dvx, dvy)
         if use:
@@ -208,8 +203,7 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
         # corrector
         _etd3_close(base, gam2, gam3, wm, w, wp, first, x)
         dxn = dxs[n + 1]
-        dxn[:, :] = dbase
-        _matmul_add(dxn, bp[s], dwp, 0)
+        _mm_4(dxn, dbase, 0, bp[s], dwp)
         _forcing_add(dxn, dbp_[s], wp, 0)
         for k in range(4):
             wm[k] = w[k]

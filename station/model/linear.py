@@ -24,7 +24,7 @@ from . import generated
 from .contract import MEMBER_BYTES, STEP_BYTES, WHOLE_BYTES, Trajectory, Variant, batch, complex_step_batch
 from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STATES, STRUCTURE, damping_forces, imu_dcm, observe
 from .propagate import Grid, Propagation, propagate, unique_rows
-from .tangent import tangent_sensitivities
+from .tangent import free_response, tangent_sensitivities
 
 
 def _p(name, value, unit, description, status=FREE, reason="", bounds=(-np.inf, np.inf)):
@@ -271,6 +271,14 @@ class LinearModel(Variant):
         tangent matrix instead of a complex-step batch of 1 + len(free) trajectories.
         """
         return tangent_sensitivities(self, values, list(free), t, rig, grid or Grid.for_times(t))
+
+    def free_response(self, values: Mapping[str, float], t: np.ndarray, rig: Rig, grid: Grid | None = None):
+        """The free response of station.model.tangent.free_response (y0 (N, 6), S (8, N, 6): the
+        outputs are C Phi^n x0 without damping) for the linear model itself, samples on consecutive
+        grid nodes and S within WHOLE_BYTES; None otherwise (an extension's outputs are its own)."""
+        if type(self) is not LinearModel or not self._tangent_path(8, t.size):
+            return None
+        return free_response(self, values, t, rig, grid or Grid.for_times(t))
 
     def trajectory(self, values: Mapping[str, float], rig: Rig) -> Trajectory:
         """Eq. (5) with the damping of eq. (4), and eq. (6), for one real parameter vector."""

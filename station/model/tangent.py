@@ -26,6 +26,8 @@ differentiated too: x' = F x + Gm w has the tangent dF x + F dx + dGm w + Gm dw.
 """
 from __future__ import annotations
 
+import weakref
+
 import numba
 import numpy as np
 
@@ -33,29 +35,9 @@ from .._aot import run as _run
 from ..constants import G0
 from ..errors import StationError
 from .equations import (DAMPING, INITIAL_STATE, OUTPUT_BIAS, OUTPUT_POSITION, OUTPUT_ROTATION,
-                        STRUCTURE, damping_tangent, observe_tangent)
+                        STRUCTURE, TANGENT_MATH, damping_tangent, observe_tangent)
 from .contract import batch, complex_step_batch
 from .propagate import _etd3_close, discretise3
-
-TANGENT_MATH = {"contract", "reassoc", "nsz", "arcp"}
-"""LLVM fast-math flags of the tangent columns' products (`_matmul_add`, `_forcing_add`: fused
-multiply-adds, reassociated and vectorised sums; never 'nnan'/'ninf', so a diverging fit still sees
-its NaN and inf). Only these helpers carry them: `propagate_tangent` and `observe_tangent`, which
-also compute the nominal trajectory and outputs, are strict, so y0 is the complex-step path's bit
-for bit (tests/test_tangent.py) and S differs from strict arithmetic's by rounding. The tangent
-kernel went from 1.20 to 0.96 ms for a 30 s swing on this project's machine; the whole kernel under
-the flags gained no more and moved y0 by 1.8e-15."""
-
-
-@numba.njit(cache=True, fastmath=TANGENT_MATH)
-def _matmul_add(out, a, b, row0):
-    """out (n, C) += a[row0:row0 + n] @ b (m, C); the inner loop runs along the columns."""
-    for i in range(out.shape[0]):
-        for j in range(a.shape[1]):
-            aij = a[row0 + i, j]
-            if aij != 0.0:
-                for c in range(b.shape[1]):
-                    out[i, c] += aij * b[j, c]
 
 
 @numba.njit(cache=True, fastmath=TANGENT_MATH)
@@ -67,6 +49,36 @@ def _forcing_add(out, dmat, v, row0):
             for j in range(dmat.shape[2]):
                 acc += dmat[c, row0 + i, j] * v[j]
             out[i, c] += acc
+
+
+@numba.njit(cache=True, fastmath=TANGENT_MATH)
+def _mm_844(out, a, x, b, y, e, z):
+    """out (8, C) = a (8, 8) @ x (8, C) + b (8, 4) @ y (4, C) + e (8, 4) @ z (4, C), the ETD3 step's
+    Phi dx_n + B0 dw_n + Bm dw_{n-1}: each row's 16 coefficients held, one loop along the columns
+    (vectorised; the three products as separate accumulations ran 16 short loops a row: the tangent
+    kernel of a 30 s swing took 1.03 ms with them, 0.93 ms with this, on this project's machine)."""
+    nc = out.shape[1]
+    for i in range(8):
+        a0, a1, a2, a3 = a[i, 0], a[i, 1], a[i, 2], a[i, 3]
+        a4, a5, a6, a7 = a[i, 4], a[i, 5], a[i, 6], a[i, 7]
+        b0, b1, b2, b3 = b[i, 0], b[i, 1], b[i, 2], b[i, 3]
+        e0, e1, e2, e3 = e[i, 0], e[i, 1], e[i, 2], e[i, 3]
+        for c in range(nc):
+            out[i, c] = (((a0 * x[0, c] + a1 * x[1, c]) + (a2 * x[2, c] + a3 * x[3, c]))
+                         + ((a4 * x[4, c] + a5 * x[5, c]) + (a6 * x[6, c] + a7 * x[7, c]))
+                         + ((b0 * y[0, c] + b1 * y[1, c]) + (b2 * y[2, c] + b3 * y[3, c]))
+                         + ((e0 * z[0, c] + e1 * z[1, c]) + (e2 * z[2, c] + e3 * z[3, c])))
+
+
+@numba.njit(cache=True, fastmath=TANGENT_MATH)
+def _mm_4(out, base, row0, b, y):
+    """out (n, C) = base[row0:row0 + n] + b[row0:row0 + n] @ y (4, C), b (., 4): the w_{n+1} term."""
+    nc = out.shape[1]
+    for i in range(out.shape[0]):
+        r = row0 + i
+        b0, b1, b2, b3 = b[r, 0], b[r, 1], b[r, 2], b[r, 3]
+        for c in range(nc):
+            out[i, c] = base[r, c] + ((b0 * y[0, c] + b1 * y[1, c]) + (b2 * y[2, c] + b3 * y[3, c]))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -159,11 +171,7 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
                 acc += gam1[i, k] * w[k]
             base[i] = acc
         # tangent: everything but the w_{n+1} term
-        dbase[:, :] = 0.0
-        _matmul_add(dbase, phi, dx, 0)
-        _matmul_add(dbase, b0[s], dw, 0)
-        if not first:
-            _matmul_add(dbase, bm[s], dwm, 0)
+        _mm_844(dbase, phi, dx, b0[s], dw, bm[s], dwm)   # bm of the ETD2 start is 0
         _forcing_add(dbase, dphi, x, 0)
         _forcing_add(dbase, db0[s], w, 0)
         _forcing_add(dbase, dbm[s], wm, 0)
@@ -173,20 +181,43 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
             for c in range(nc):
                 dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
         _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
-        dbp[:, :] = dbase[4:, :]
-        _matmul_add(dbp, bp[s], dwp, 4)
+        _mm_4(dbp, dbase, 4, bp[s], dwp)
         _forcing_add(dbp, dbp_[s], wp, 4)
         dxp[4:, :] = dbp
         damping_tangent(xp, dxp, jac, dc, djac, ddc, wp, dwp, dvx, dvy)
         # corrector
         _etd3_close(base, gam2, gam3, wm, w, wp, first, x)
         dxn = dxs[n + 1]
-        dxn[:, :] = dbase
-        _matmul_add(dxn, bp[s], dwp, 0)
+        _mm_4(dxn, dbase, 0, bp[s], dwp)
         _forcing_add(dxn, dbp_[s], wp, 0)
         for k in range(4):
             wm[k] = w[k]
     return xs, ws, dxs, dws
+
+
+_NODE_MEMO: dict[int, tuple] = {}
+
+
+def _nodes(grid, t: np.ndarray) -> tuple[np.ndarray | None, bool]:
+    """grid.nodes(t) and whether they are consecutive (uniform sampling at the grid step), kept for
+    the sample times' array while it lives (an estimator evaluates one swing's times every pass; the
+    array, its size and end points must be the same object and values)."""
+    key = id(t)
+    ends = (t.size, float(t[0]), float(t[-1])) if t.size else (0, 0.0, 0.0)
+    hit = _NODE_MEMO.get(key)
+    if hit is not None and hit[0]() is t and hit[1] == grid and hit[2] == ends:
+        return hit[3], hit[4]
+    node = grid.nodes(t)
+    consecutive = bool(node is not None and node.size
+                       and np.array_equal(node, np.arange(node[0], node[0] + node.size)))
+    try:
+        ref = weakref.ref(t)
+    except TypeError:
+        return node, consecutive
+    if len(_NODE_MEMO) >= 64:
+        _NODE_MEMO.clear()
+    _NODE_MEMO[key] = (ref, grid, ends, node, consecutive)
+    return node, consecutive
 
 
 def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: np.ndarray, rig, grid
@@ -237,8 +268,8 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
     _run(propagate_tangent, phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, dx0,
          int(grid.n_steps), xs, ws, dxs, dws)
 
-    node = grid.nodes(t)
-    if node is not None and node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
+    node, consecutive = _nodes(grid, t)
+    if consecutive:
         # consecutive nodes (uniform sampling at the grid step): views of the tangent, not copies
         x, dx = xs[node[0]:node[0] + node.size], dxs[node[0]:node[0] + node.size]
         del dws
@@ -280,3 +311,68 @@ def tangent_sensitivities(model, values: dict[str, float], free: list[str], t: n
     # S (len(free), N, 6) as a view of the channel-first array: Problem.moments' per-channel
     # S_j (n, N) are then contiguous without a copy
     return y, np.moveaxis(dy, 0, 2)
+
+
+def output_matrix(A, Minv, pos, R_l, c_mb, bias, R_o, g):
+    """Eq. (6) of the linear model as one matrix: y = C z (6,) for z = [x; w; 1] (13,), the state
+    x (8,), the damping force w (4,) and 1 (gravity and the biases), with, as
+    `equations.observe_sample` has them,
+
+        q'' = A q + M^-1 w,   omega_B = (0, theta', psi'),
+        f_B = (R_o q''_1 + z_M q''_4 - y_M q''_3 + g theta,  -R_l q''_2 + x_M q''_3,  -x_M q''_4 - g),
+        y = [C_MB omega_B; C_MB f_B] + bias.
+
+    Returns C (6, 13) and its parts Q (4, 13) (q'' = Q z), Ob (3, 13), Fb (3, 13)."""
+    xm, ym, zm = pos
+    Q = np.zeros((4, 13))
+    Q[:, :4] = A
+    Q[:, 8:12] = Minv
+    Ob = np.zeros((3, 13))
+    Ob[1, 7] = Ob[2, 6] = 1.0
+    Fb = np.empty((3, 13))
+    Fb[0] = R_o * Q[0] + zm * Q[3] - ym * Q[2]
+    Fb[0, 3] += g
+    Fb[1] = -R_l * Q[1] + xm * Q[2]
+    Fb[2] = -xm * Q[3]
+    Fb[2, 12] -= g
+    C = np.empty((6, 13))
+    C[:3] = c_mb @ Ob
+    C[3:] = c_mb @ Fb
+    C[:, 12] += bias
+    return C, Q, Ob, Fb
+
+
+def free_response(model, values: dict[str, float], t: np.ndarray, rig, grid) -> tuple[np.ndarray, np.ndarray] | None:
+    """Outputs y0 (N, 6) and the initial state's sensitivities S (8, N, 6) (S[i] = dy/dx0_i) of the
+    linear model with zero damping and zero initial state, the start values' least squares
+    (station.estimation.start.initial_state_lsq); None unless the samples are consecutive grid nodes.
+
+    Without damping the force w is 0 and so is its tangent: the ETD3 recursion is x_{n+1} = Phi x_n,
+    the state is 0 and its tangent Phi^n, and eq. (6) (`output_matrix`, y = C [x; w; 1]) gives
+    y0 = C[:, 12] and S = C[:, :8] Phi^n by doubling (ten products for 600 nodes instead of the
+    propagation of 8 columns); the same numbers as the tangent kernel's to rounding
+    (tests/test_tangent.py). values : every parameter (the damping and initial state are not read)."""
+    node, consecutive = _nodes(grid, t)
+    if not consecutive:
+        return None
+    v = batch(values)
+    sy = model.system(v, rig)
+    phi = np.ascontiguousarray(discretise3(sy.F, sy.Gm, grid.h)[0][0].real)
+    cmb = model.dcm({n: v[n] for n in OUTPUT_ROTATION}, rig)[0].real
+    pos = np.array([values[n] for n in OUTPUT_POSITION], dtype=float)
+    bias = np.array([values[n] for n in OUTPUT_BIAS], dtype=float)
+    C = output_matrix(sy.A[0].real, sy.Minv[0].real, pos, float(values["R_l"]), cmb, bias,
+                      float(rig.pendulum_length), G0)[0]
+    n_hi = int(node[-1]) + 1
+    R = np.empty((n_hi, 6, 8))   # C[:, :8] Phi^n
+    R[0] = C[:, :8]
+    power, k = phi, 1            # Phi^k
+    while k < n_hi:
+        m = min(k, n_hi - k)
+        R[k:k + m] = (R[:m].reshape(6 * m, 8) @ power).reshape(m, 6, 8)   # C Phi^(j + k), j < m
+        k += m
+        power = power @ power
+    S = np.ascontiguousarray(np.transpose(R[node[0]:], (2, 0, 1)))
+    y0 = np.repeat(C[None, :, 12], node.size, axis=0)
+    return y0, S
+
