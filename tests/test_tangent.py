@@ -148,3 +148,18 @@ def test_node_memo_follows_the_times_array():
     assert consecutive2 and node2[0] == 10
     t[-1] += 0.3 * prob.grid.h                      # an end point between nodes now
     assert _nodes(prob.grid, t) == (None, False)
+
+
+def test_node_memo_lets_its_arrays_go():
+    """An entry of the node memo leaves when its times array is freed (no record's nodes kept)."""
+    import gc
+    from station.model import tangent
+    rig, series = beaver_swing(0)
+    prob = Problem(LinearModel(), series, rig)
+    t = prob.t.copy()
+    tangent._nodes(prob.grid, t)
+    key = id(t)
+    assert key in tangent._NODE_MEMO
+    del t
+    gc.collect()
+    assert key not in tangent._NODE_MEMO

@@ -210,8 +210,8 @@ def _nodes(grid, t: np.ndarray) -> tuple[np.ndarray | None, bool]:
     node = grid.nodes(t)
     consecutive = bool(node is not None and node.size
                        and np.array_equal(node, np.arange(node[0], node[0] + node.size)))
-    try:
-        ref = weakref.ref(t)
+    try:   # the entry leaves with its array
+        ref = weakref.ref(t, lambda _, key=key: _NODE_MEMO.pop(key, None))
     except TypeError:
         return node, consecutive
     if len(_NODE_MEMO) >= 64:
