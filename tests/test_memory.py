@@ -309,3 +309,20 @@ def test_coloured_middle_lag_sums_are_the_fft_product(evaluated, monkeypatch):
         fft = coloured_middle(S, resid, prob.noise_var(resid), m)
         assert _rel(direct, fft) < 1e-12, Ls
     assert max(Ls) > 32   # the start values' residuals take the FFT path by default
+
+
+def test_autocorrelations_one_channel_at_a_time_are_the_batch(evaluated, monkeypatch):
+    """The channels' residual autocorrelations in one transform (a short record) or one at a time
+    (a long record's, COLOURED_BYTES) are the same numbers."""
+    from station.estimation import solver
+    model, prob, ps, free, y0, S = evaluated
+    v = prob.residuals(y0)
+    R = prob.noise_var(v)
+    batch_ = solver._acf_kernels(v, R, prob.mask)
+    monkeypatch.setattr(solver, "COLOURED_BYTES", 1.0)
+    single = solver._acf_kernels(v, R, prob.mask)
+    assert len(batch_) == len(single) == 6
+    for a, b in zip(batch_, single):
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15 * np.abs(b).max())

@@ -517,8 +517,14 @@ def _acf_kernels(v: np.ndarray, R: np.ndarray, mask: np.ndarray) -> list[np.ndar
     if not use:
         return out
     nfft = 1 << int(np.ceil(np.log2(2 * N)))
-    fv = np.fft.rfft(v[:, use] * mask[:, use], nfft, axis=0)
-    acfs = np.fft.irfft(np.abs(fv) ** 2, nfft, axis=0)[:N] / nj[use]
+    # the channels in one transform while its temporaries stay within COLOURED_BYTES (a 30 s
+    # swing's six at once), a long record's one at a time (no six-fold peak)
+    group = max(1, int(COLOURED_BYTES // (48 * nfft)))
+    acfs = np.empty((N, len(use)))
+    for a in range(0, len(use), group):
+        cols = use[a:a + group]
+        fv = np.fft.rfft(v[:, cols] * mask[:, cols], nfft, axis=0)
+        acfs[:, a:a + len(cols)] = np.fft.irfft(np.abs(fv) ** 2, nfft, axis=0)[:N] / nj[cols]
     for i, j in enumerate(use):
         acf = acfs[:, i]
         small = np.nonzero(np.abs(acf[1:]) < 2.0 / np.sqrt(nj[j]) * acf[0])[0]
