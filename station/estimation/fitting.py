@@ -56,9 +56,9 @@ def _result(sw: SwingTerm, model: str, sol: Solution, y0: np.ndarray, v: np.ndar
         held=held)
     R = prob.noise_var(v)
     resid = np.where(prob.mask, v, np.nan)
-    rms = {c: float(np.sqrt(np.nanmean(resid[:, j] ** 2))) if prob.n_ch[j] else float("nan")
-           for j, c in enumerate(CHANNELS)}
+    # v is 0 where a sample is absent: the RMS over the present samples is sqrt(R_j) itself
     noise = {c: float(np.sqrt(R[j])) if np.isfinite(R[j]) else float("nan") for j, c in enumerate(CHANNELS)}
+    rms = {c: noise[c] if prob.n_ch[j] else float("nan") for j, c in enumerate(CHANNELS)}
     hist = [Iteration(h.cost, h.step, {to_local[g]: x for g, x in h.values.items() if g in to_local})
             for h in sol.history]
     return FitResult(
