@@ -194,23 +194,25 @@ def initial_state_lsq(model: Variant, params: ParameterSet, series: ImuSeries, r
     else:
         blocks = start_model.sensitivity_blocks(vals, names + bias_names, series.t, rig, grid)
     for a, b, y0, S in blocks:
-        for c in range(6):
-            m = mask[a:b, c]
-            if not m.any():
+        m = mask[a:b]
+        # [S; rhs] channel first (6, k + 1, present and absent), the absent samples zeroed out of every sum
+        Z = np.empty((6, k + 1, b - a))
+        Z[:, :k] = np.moveaxis(S, 2, 0)
+        Z[:, k] = (meas[a:b] - y0).T
+        Z *= m.T[:, None, :]
+        nb = m.sum(axis=0)
+        G = np.matmul(Z[:3], Z[:3].transpose(0, 2, 1)) * (w[:3] ** 2)[:, None, None]   # the gyros
+        AtA += G[:, :k, :k].sum(axis=0)
+        Atb += G[:, :k, k].sum(axis=0)
+        for c in range(3, 6):
+            if nb[c] == 0:
                 continue
-            Z = np.vstack([S[:, m, c], (meas[a:b, c] - y0[:, c])[m][None]])   # (k + 1, present)
-            if c < 3:
-                Zw = Z * w[c]
-                AtA += Zw[:k] @ Zw[:k].T
-                Atb += Zw[:k] @ Zw[k]
-                continue
-            nb = Z.shape[1]
-            mu = Z.mean(axis=1)
-            D = Z - mu[:, None]
+            mu = Z[c].sum(axis=1) / nb[c]
+            D = (Z[c] - mu[:, None]) * m[:, c]
             delta = mu - mean[c]
-            tot = count[c] + nb
-            comoment[c] += D @ D.T + np.outer(delta, delta) * (count[c] * nb / tot)
-            mean[c] += delta * (nb / tot)
+            tot = count[c] + nb[c]
+            comoment[c] += D @ D.T + np.outer(delta, delta) * (count[c] * nb[c] / tot)
+            mean[c] += delta * (nb[c] / tot)
             count[c] = tot
     for c in range(3, 6):
         C = comoment[c] * w[c] ** 2
