@@ -11,7 +11,8 @@ kernels by their ahead-of-time twins (station._aot, built by `station compile`: 
 default model's; the line says whether numba's JIT was initialised all the same), then by the JIT
 alone (STATION_AOT=0: numba's own initialisation with the first kernel), and by the JIT after
 numba's initialisation on another kernel (as in a process that simulated its swing first).
-The swing follows the physics the model describes (the exact physics with the rig file's arms for
+The baseline's time is the median over nine starts (the station's start values, then moved by ~1e-12
+relative): its path moves with rounding-level changes of its start. The swing follows the physics the model describes (the exact physics with the rig file's arms for
 a model with nonlinear-kinematics, else the linear); the baseline always fits the linear model. Goals (issue 9): the station's fit at most
 15 ms median idle and busy, at least 15x the baseline in the same run; a fresh process's first
 fit at most 50 ms over a warm one. --complex-step: the extended models' sensitivities by complex
@@ -37,14 +38,20 @@ from station.io.presets import model_physics, simulate_preset
 from station.estimation.start import start_parameters
 
 
-def baseline(series, rig):
-    """The same maximum-likelihood problem solved by scipy's least_squares with FD Jacobian."""
+def baseline(series, rig, jitter: int = 0):
+    """The same maximum-likelihood problem solved by scipy's least_squares with FD Jacobian.
+
+    jitter: 0 starts from the station's start values; k > 0 from them moved by ~1e-12 relative
+    (seed k): the baseline's path, and so its count of Jacobians, moves with rounding-level
+    changes of its start, so `run` takes the median over several such starts."""
     model = get_variant("linear")
     prob = Problem(model, series, rig)
     ps0 = start_parameters(model, rig, series, prob.grid)  # the same start values, timed too
     free = ps0.free_names()
     # weights: a first pass' noise estimate, as the ML relaxation does (one relaxation step)
     x0 = np.array([ps0[n].value for n in free])
+    if jitter:
+        x0 = x0 * (1.0 + 1e-12 * np.random.default_rng(jitter).standard_normal(x0.size))
     scale = np.maximum(np.abs(x0), 1e-3)
 
     base = ps0.values()
@@ -89,12 +96,15 @@ def run(series, rig, repeat: int, model: str) -> tuple[float, float, object, dic
         t0 = time.perf_counter()
         result = fit(series, rig, model=model)
         times.append(time.perf_counter() - t0)
-    times_b = []
-    for _ in range(max(3, repeat // 5)):
+    times_b, counts = [], []
+    for k in range(max(9, repeat // 3)):
         t0 = time.perf_counter()
-        est_b, nfev = baseline(series, rig)
+        est, nfev = baseline(series, rig, jitter=k)
         times_b.append(time.perf_counter() - t0)
-    return statistics.median(times), statistics.median(times_b), result, est_b, nfev
+        counts.append(nfev[1])
+        if k == 0:
+            est_b, nfev_b = est, nfev
+    return statistics.median(times), statistics.median(times_b), result, est_b, nfev_b + (counts,)
 
 
 FRESH = r"""
@@ -185,12 +195,14 @@ def main() -> None:
               f"{len(result.sigma)} free parameters, model {result.model}")
         print(f"  station fit (Gauss-Newton, exact sensitivities): median {t_fit * 1e3:.1f} ms over "
               f"{args.repeat} runs, {result.iterations} iterations, converged={result.converged}  (goal <= 15 ms)")
-        last, calls, jacobians = nfev
-        print(f"  baseline least_squares (TRF, 2-point FD): median {t_base * 1e3:.0f} ms, {calls} model "
-              f"evaluations ({jacobians} finite-difference Jacobians; {last} residual evaluations in its last "
-              f"pass), {t_base / calls * 1e3:.2f} ms per evaluation")
-        print("    (its path, and so its Jacobian count, moves with rounding-level changes of the model's "
-              "outputs: compare the evaluation count with another run's before its time)")
+        last, calls, jacobians, counts = nfev
+        print(f"  baseline least_squares (TRF, 2-point FD): median {t_base * 1e3:.0f} ms over {len(counts)} starts "
+              f"(the station's start values, then moved by ~1e-12 relative), {statistics.median(counts):.0f} model "
+              f"evaluations median ({min(counts)}-{max(counts)}; from the start values themselves {calls}: "
+              f"{jacobians} finite-difference Jacobians, {last} residual evaluations in its last pass), "
+              f"{t_base / statistics.median(counts) * 1e3:.2f} ms per evaluation")
+        print("    (its path, and so its Jacobian count, moves with rounding-level changes of its start and of the "
+              "model's outputs: hence the median over several starts)")
         for n in ("r", "Iy_B", "Iz_B"):
             print(f"    {n:5s} station {result.params[n].value:.6g}  baseline {est_b[n]:.6g}  "
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
