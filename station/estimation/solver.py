@@ -559,7 +559,7 @@ DIRECT_LAGS = 32
 """A channel whose correlation length L is at most this many lags gets `coloured_middle`'s lag
 sums directly (L shifted sums and two products), a longer one FFT convolutions. White residuals
 give L = 4 to 8 (four times the first lag below the noise): a 30 s swing's middle term took 2.2 ms
-by FFT (rfft, irfft and a product per channel), 1.0 ms by the lag sums, on this project's machine."""
+by FFT (rfft, irfft and a product per channel), 1.1 ms by the lag sums, on this project's machine."""
 
 
 def coloured_middle(S, v, R, mask, rows: int | None = None):
