@@ -40,7 +40,7 @@ from .exact_tangent import (T_A2, T_B2, T_DJO, T_DJP, T_DJQ, T_DJW, T_JI, T_JO, 
                             tangent_work)
 from .forcing import G_AO, G_EPS, G_FC, G_JACO, G_KAPPA, G_M, G_MINVO, G_MU, G_P, G_R_O
 from .propagate import _etd3_close, discretise3
-from .tangent import _forcing_add, _mm_4, _mm_844, etd3_weights
+from .tangent import etd3_tangent_close, etd3_tangent_start, etd3_weights
 from .unmanaged import borrow
 
 
@@ -176,26 +176,11 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
             for k in range(4):
                 wm[k] = w[k]  # ETD2 start
         dwm = dws[n - 1] if n > 0 else dw
-        for i in range(8):
-            acc = 0.0
-            for j in range(8):
-                acc += phi[i, j] * x[j]
-            for k in range(4):
-                acc += gam1[i, k] * w[k]
-            base[i] = acc
-        # tangent: everything but the w_{n+1} term
-        _mm_844(dbase, phi, dx, b0[s], dw, bm[s], dwm)   # bm of the ETD2 start is 0
-        _forcing_add(dbase, dphi, x, 0)
-        _forcing_add(dbase, db0[s], w, 0)
-        _forcing_add(dbase, dbm[s], wm, 0)
-        # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
-        for k in range(4):
-            wp[k] = 2.0 * w[k] - wm[k]
-            for c in range(nc):
-                dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
+        # nominal and tangent but the w_{n+1} term; the predictor's w_{n+1}
+        etd3_tangent_start(phi, gam1, x, w, wm, dx, dw, dwm, b0[s], bm[s], dphi, db0[s], dbm[s],
+                           base, dbase, wp, dwp)
         _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
-        _mm_4(dxp, dbase, 0, bp[s], dwp)
-        _forcing_add(dxp, dbp_[s], wp, 0)
+        etd3_tangent_close(dxp, dbase, 0, bp[s], dbp_[s], dwp, wp)
         damping_tangent(xp, dxp, jac, dc, djac, ddc, wp, dwp, dvx, dvy)
         if use:
             remainder_tangent(xp, dxp, dc, ddc, g, Tg, djac_o, rem, Trem, wk, tk, Two, dvx, dvy)
@@ -203,8 +188,7 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
         # corrector
         _etd3_close(base, gam2, gam3, wm, w, wp, first, x)
         dxn = dxs[n + 1]
-        _mm_4(dxn, dbase, 0, bp[s], dwp)
-        _forcing_add(dxn, dbp_[s], wp, 0)
+        etd3_tangent_close(dxn, dbase, 0, bp[s], dbp_[s], dwp, wp)
         for k in range(4):
             wm[k] = w[k]
     return xs, ws, dxs, dws

@@ -81,6 +81,39 @@ def _mm_4(out, base, row0, b, y):
             out[i, c] = base[r, c] + ((b0 * y[0, c] + b1 * y[1, c]) + (b2 * y[2, c] + b3 * y[3, c]))
 
 
+@numba.njit(cache=True)
+def etd3_tangent_start(phi, gam1, x, w, wm, dx, dw, dwm, b0, bm, dphi, db0, dbm, base, dbase, wp, dwp):
+    """The ETD3 step's part before the w_{n+1} term, nominal and tangent (`propagate_tangent` and
+    forcing_tangent.propagate_general_tangent): base = Phi x_n + Gam1 w_n in
+    propagate._propagate3's order (strict arithmetic: the nominal of the complex-step path bit for
+    bit); dbase = Phi dx_n + B0 dw_n + Bm dw_{n-1} + dPhi x_n + dB0 w_n + dBm w_{n-1} (b0, bm,
+    db0, dbm of the step's kind: ETD2 start or ETD3); the predictor's w_{n+1} ~ 2 w_n - w_{n-1}
+    and its tangent in wp, dwp."""
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc += phi[i, j] * x[j]
+        for k in range(4):
+            acc += gam1[i, k] * w[k]
+        base[i] = acc
+    _mm_844(dbase, phi, dx, b0, dw, bm, dwm)   # bm of the ETD2 start is 0
+    _forcing_add(dbase, dphi, x, 0)
+    _forcing_add(dbase, db0, w, 0)
+    _forcing_add(dbase, dbm, wm, 0)
+    for k in range(4):
+        wp[k] = 2.0 * w[k] - wm[k]
+        for c in range(dwp.shape[1]):
+            dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
+
+
+@numba.njit(cache=True)
+def etd3_tangent_close(out, dbase, row0, bp, dbp_, dwp, wp):
+    """out (n, C) = dbase[row0:row0 + n] + Bp dw_{n+1} + dBp w_{n+1}: the w_{n+1} term of the
+    ETD3 step's tangent (the predictor's rows, or the corrector's)."""
+    _mm_4(out, dbase, row0, bp, dwp)
+    _forcing_add(out, dbp_, wp, row0)
+
+
 @numba.njit(cache=True, nogil=True)
 def etd3_weights(gam1, gam2, gam3, dgam1, dgam2, dgam3):
     """The ETD3 recursion's weights of w_n, w_{n-1}, w_{n+1}, [ETD2 start, ETD3] (2, 8, 4) each,
@@ -162,34 +195,17 @@ def propagate_tangent(phi, gam1, gam2, gam3, jac, dc, x0, dphi, dgam1, dgam2, dg
             for k in range(4):
                 wm[k] = w[k]  # ETD2 start
         dwm = dws[n - 1] if n > 0 else dw
-        # nominal, in propagate._propagate3's order
-        for i in range(8):
-            acc = 0.0
-            for j in range(8):
-                acc += phi[i, j] * x[j]
-            for k in range(4):
-                acc += gam1[i, k] * w[k]
-            base[i] = acc
-        # tangent: everything but the w_{n+1} term
-        _mm_844(dbase, phi, dx, b0[s], dw, bm[s], dwm)   # bm of the ETD2 start is 0
-        _forcing_add(dbase, dphi, x, 0)
-        _forcing_add(dbase, db0[s], w, 0)
-        _forcing_add(dbase, dbm[s], wm, 0)
-        # predictor: w_{n+1} ~ 2 w_n - w_{n-1}
-        for k in range(4):
-            wp[k] = 2.0 * w[k] - wm[k]
-            for c in range(nc):
-                dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
+        # nominal and tangent but the w_{n+1} term; the predictor's w_{n+1}
+        etd3_tangent_start(phi, gam1, x, w, wm, dx, dw, dwm, b0[s], bm[s], dphi, db0[s], dbm[s],
+                           base, dbase, wp, dwp)
         _etd3_close(base, gam2, gam3, wm, w, wp, first, xp)
-        _mm_4(dbp, dbase, 4, bp[s], dwp)
-        _forcing_add(dbp, dbp_[s], wp, 4)
+        etd3_tangent_close(dbp, dbase, 4, bp[s], dbp_[s], dwp, wp)
         dxp[4:, :] = dbp
         damping_tangent(xp, dxp, jac, dc, djac, ddc, wp, dwp, dvx, dvy)
         # corrector
         _etd3_close(base, gam2, gam3, wm, w, wp, first, x)
         dxn = dxs[n + 1]
-        _mm_4(dxn, dbase, 0, bp[s], dwp)
-        _forcing_add(dxn, dbp_[s], wp, 0)
+        etd3_tangent_close(dxn, dbase, 0, bp[s], dbp_[s], dwp, wp)
         for k in range(4):
             wm[k] = w[k]
     return xs, ws, dxs, dws
