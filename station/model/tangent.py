@@ -81,7 +81,7 @@ def _mm_4(out, base, row0, b, y):
             out[i, c] = base[r, c] + ((b0 * y[0, c] + b1 * y[1, c]) + (b2 * y[2, c] + b3 * y[3, c]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def etd3_tangent_start(phi, gam1, x, w, wm, dx, dw, dwm, b0, bm, dphi, db0, dbm, base, dbase, wp, dwp):
     """The ETD3 step's part before the w_{n+1} term, nominal and tangent (`propagate_tangent` and
     forcing_tangent.propagate_general_tangent): base = Phi x_n + Gam1 w_n in
@@ -106,7 +106,7 @@ def etd3_tangent_start(phi, gam1, x, w, wm, dx, dw, dwm, b0, bm, dphi, db0, dbm,
             dwp[k, c] = 2.0 * dw[k, c] - dwm[k, c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def etd3_tangent_close(out, dbase, row0, bp, dbp_, dwp, wp):
     """out (n, C) = dbase[row0:row0 + n] + Bp dw_{n+1} + dBp w_{n+1}: the w_{n+1} term of the
     ETD3 step's tangent (the predictor's rows, or the corrector's)."""
