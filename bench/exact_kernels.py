@@ -6,13 +6,15 @@ Prints, beside the machine, the BLAS and kernel threads and the load average:
   arithmetic, the minimum and median over --rounds rounds of 20,000 evaluations, and one with its
   forward-mode tangent along the fit's directions (station.model.exact_tangent);
 - one pass of the default model's trajectory tangent (station.model.forcing_tangent, the fit's
-  sensitivities: one real trajectory with its tangent columns) and of its
+  sensitivities: one real trajectory with its tangent columns, one call) and of its
   outputs with their tangent (forcing_tangent.observe_general_tangent), and of the complex-step
   propagation and outputs they replaced (station.model.propagate._propagate3, the exact remainder
   once a member a step; station.model.forcing.observe_general), with the arguments a fit of
   the 30 s Beaver swing gives them, on one kernel thread and on all of them: the per-member-step
   cost and what the threads gain; by the JIT and by the ahead-of-time twin (station._aot: the
-  serial twin in parts, in threads), where `station compile` built it.
+  serial twin in parts, in threads), where `station compile` built it;
+- one whole sensitivity pass, the outputs beside the propagation in a kernel thread (the fit's
+  path) and after it.
 
 These are the figures of docs/estimation.md ("The exact kernels"). No goal of its own: the fit's
 goals are bench/fit_speed.py's.
@@ -119,16 +121,18 @@ def captured_arguments() -> dict:
     try:
         with _aot.jit_only():   # the JIT's kernels compiled / loaded too
             fit(series, rig, model=MODEL)
-        forcing_tangent._run_each = spy_each
+        # the tangent kernels one call each (one kernel thread: the outputs after the propagation)
+        threads = _aot.kernel_threads
+        forcing_tangent._run_each, forcing_tangent._run, _aot.kernel_threads = spy_each, spy, lambda: 1
         fit(series, rig, model=MODEL)
-        forcing_tangent._run_each = original_each
+        forcing_tangent._run_each, forcing_tangent._run, _aot.kernel_threads = original_each, original, threads
         extended.ExtendedModel._tangent_ready = lambda self, *a: False
         with _aot.jit_only():
             fit(series, rig, model=MODEL)
         propagate._run, extended._run = spy, spy
         fit(series, rig, model=MODEL)
     finally:
-        propagate._run = extended._run = original
+        propagate._run = extended._run = forcing_tangent._run = original
         forcing_tangent._run_each = original_each
         extended.ExtendedModel._tangent_ready = ready
     return cap
@@ -151,6 +155,37 @@ def per_pass(call, args, threads: int, rounds: int) -> float:
         numba.set_num_threads(before)
 
 
+def sensitivity_passes(rounds: int) -> str:
+    """One sensitivity pass of the default model (ExtendedModel.sensitivities at the start values
+    of the 30 s Beaver swing), the outputs computed beside the propagation in a kernel thread (two
+    kernel threads: the fit's path) and after it (one kernel thread), median wall times."""
+    from station.estimation import Problem
+    from station.estimation.start import start_parameters
+    from station.model import get_variant
+    rig, series = simulate_preset("beaver", 30.0, seed=1, physics=model_physics(MODEL))
+    model = get_variant(MODEL)
+    prob = Problem(model, series, rig)
+    ps = start_parameters(model, rig, series, prob.grid)
+    call = (ps.values(), ps.free_names(), prob.t, rig, prob.grid)
+    threads = _aot.kernel_threads
+    out = {}
+    try:
+        for k in (2, 1):
+            _aot.kernel_threads = lambda k=k: k
+            model.sensitivities(*call)
+            times = []
+            for _ in range(max(5, rounds)):
+                t = time.perf_counter()
+                model.sensitivities(*call)
+                times.append(time.perf_counter() - t)
+            out[k] = statistics.median(times)
+    finally:
+        _aot.kernel_threads = threads
+    return (f"  sensitivity pass (trajectory and outputs with their tangents, ExtendedModel.sensitivities): the "
+            f"outputs beside the propagation (2 kernel threads) {out[2] * 1e3:.1f} ms, after it (1 kernel thread) "
+            f"{out[1] * 1e3:.1f} ms (median of {max(5, rounds)})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=15)
@@ -167,30 +202,36 @@ def main() -> None:
         lo, med = per_evaluation(dtype, args.rounds)
         print(f"  exact dynamics, one evaluation ({name}): min {lo * 1e6:.2f} us, median {med * 1e6:.2f} us")
     _, tan = cap["propagate_general_tangent"]
-    # the columns (the padding's are zero in every derivative): ddc, Tg, dx0 (., C_p) of each part
-    n_parts = len(tan)
-    columns = sum(int(np.count_nonzero((np.abs(c[13]).sum(axis=0) + np.abs(c[14]).sum(axis=0)
-                                        + np.abs(c[16]).sum(axis=0)) > 0)) for c in tan)
+    # the columns (the padding's are zero in every derivative): ddc, Tg, dx0 (., C) of the call
+    width = tan[16].shape[1]
+    columns = int(np.count_nonzero((np.abs(tan[13]).sum(axis=0) + np.abs(tan[14]).sum(axis=0)
+                                    + np.abs(tan[16]).sum(axis=0)) > 0))
+    tan[-4], tan[-3] = 0, int(tan[17])   # every step in one call (the fit's ranges are its pipeline's)
     lo, med = per_tangent_evaluation(columns, args.rounds)
     print(f"  exact dynamics with its tangent along {columns} directions, one evaluation: min {lo * 1e6:.2f} us, "
           f"median {med * 1e6:.2f} us (the complex step: {columns + 1} complex evaluations)")
     dispatcher, prop = cap["_propagate3"]
     members, nodes = prop[6].shape[0], prop[11]
     twins = _aot.load()
-    passes = [("propagate_general_tangent", f"trajectory tangent pass (1 trajectory, {columns} columns in {n_parts} "
-                                            f"parts, {nodes} nodes)", None)]
-    _, a = cap["observe_general_tangent"]
-    passes.append(("observe_general_tangent", f"outputs with their tangent pass (1 trajectory, {a[0][22].shape[1]} "
-                                              f"columns, {a[0][0].shape[0]} samples in {len(a)} parts)", None))
+    passes = [("propagate_general_tangent", f"trajectory tangent pass (1 trajectory, {columns} columns padded to "
+                                            f"{width}, {nodes} nodes, one call)", None)]
+    _, (obs,) = cap["observe_general_tangent"]
+    n_samples = obs[0].shape[0]
+    # the outputs' samples in as many ranges as kernel threads (the fit's path after the propagation)
+    obs_parts = [tuple(obs[:-2]) + (n_samples * k // threads, n_samples * (k + 1) // threads) for k in range(threads)]
+    passes.append(("observe_general_tangent", f"outputs with their tangent pass (1 trajectory, {obs[22].shape[1]} "
+                                              f"columns, {n_samples} samples in {threads} parts)", None))
     passes.append(("_propagate3", f"complex-step propagation pass ({members} trajectories, {nodes} nodes)",
                    members * nodes))
     passes.append(("observe_general", f"complex-step outputs pass ({members} trajectories, {nodes} nodes)", None))
     for name, label, steps in passes:
         dispatcher, a = cap[name]
+        if name == "observe_general_tangent":
+            a = obs_parts
         ways = [("JIT", dispatcher)]
         if twins and twins.get(name) and twins.get(_aot.RELEASES_GIL):
             ways.append(("ahead-of-time twin", lambda *x, d=dispatcher: _aot.run(d, *x)))
-        parts = name in ("propagate_general_tangent", "observe_general_tangent")   # a list of calls, the parts
+        parts = name == "observe_general_tangent"   # a list of calls, the parts
         for way, call in ways:
             if parts:   # the parts one after another (1 thread), or at once in the kernel threads
                 serial = lambda *calls, f=call: [f(*c) for c in calls]   # noqa: E731
@@ -201,10 +242,11 @@ def main() -> None:
             line = f"  {label}, {way}: 1 thread {one * 1e3:.1f} ms"
             if steps:
                 line += f" ({one / steps * 1e6:.2f} us a member-step)"
-            if threads > 1:
+            if threads > 1 and name != "propagate_general_tangent":
                 many = per_pass(at_once, a, threads, max(3, args.rounds // 3))
                 line += f", {threads} threads {many * 1e3:.1f} ms ({one / many:.2f}x)"
             print(line)
+    print(sensitivity_passes(args.rounds))
     print(f"  load average {os.getloadavg()[0]:.2f} at the end")
 
 

@@ -34,6 +34,7 @@ JIT kernels serve: nothing else depends on it.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
@@ -390,6 +391,29 @@ def _kernel_pool(workers: int):
         return _pool[2]
 
 
+def kernel_pool(workers: int):
+    """The process's pool of at least `workers` kernel threads (a concurrent.futures executor),
+    for a caller that hands kernels to it itself (tasks in the caller's `current_mode`)."""
+    return _kernel_pool(workers)
+
+
+def current_mode():
+    """The calling thread's kernel mode (`jit_only`, `threads`; None: neither), for its work in
+    another thread (`in_mode`)."""
+    return getattr(_local, "mode", None)
+
+
+@contextlib.contextmanager
+def in_mode(mode):
+    """The calling thread in kernel mode `mode` (`current_mode` of another thread) meanwhile."""
+    before = getattr(_local, "mode", None)
+    _local.mode = mode
+    try:
+        yield
+    finally:
+        _local.mode = before
+
+
 def _at_once(fn, calls: list[tuple]) -> None:
     """fn(*args) for every args of `calls` at once, one in this thread and the others in the kernel
     pool; all have ended when this returns (each writes into the caller's arrays)."""
@@ -425,12 +449,8 @@ def run_each(dispatcher, calls: list[tuple]) -> None:
         return
 
     def call(*a):
-        before = getattr(_local, "mode", None)
-        _local.mode = mode
-        try:
+        with in_mode(mode):
             run(dispatcher, *a)
-        finally:
-            _local.mode = before
 
     _at_once(call, calls)
 

@@ -224,6 +224,7 @@ def parallel_calls(module_path) -> dict:
     mp = pytest.MonkeyPatch()
     mp.setattr(propagate, "_run", spy)
     mp.setattr(extended, "_run", spy)
+    mp.setattr(forcing_tangent, "_run", spy)
     mp.setattr(forcing_tangent, "_run_each", spy_each)
     try:
         fit(series, rig, model=DEFAULT, options=FitOptions(max_iterations=1))

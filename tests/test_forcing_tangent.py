@@ -199,3 +199,58 @@ def test_the_kernel_threads_divide_the_work_not_the_numbers(swing, threads, monk
         ys, Ss = model.sensitivities(*args)
     np.testing.assert_array_equal(ys, y2)
     np.testing.assert_allclose(Ss, S2, rtol=0, atol=1e-15 * np.abs(S2).max())
+
+
+def test_the_propagation_in_ranges_is_the_propagation_at_once(swing):
+    """The trajectory's tangent in ranges of steps, each range's nodes handed on as it ends (the
+    exact remainder carried from one range to the next): every node handed on once, in order,
+    final when handed on, and the trajectory and tangent of one call over every step bit for bit;
+    the columns' padding to whole vectors is left out of what it returns."""
+    rig, series = swing
+    model = get_variant(EVERY_FORCE)
+    grid = Problem(model, series, rig).grid
+    ps = _parameters(model, rig)
+    vals, free = ps.values(), ps.free_names()
+    dyn = set(model.dynamics_names(vals))
+    prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
+    assert len(prop) % forcing_tangent.VECTOR_COLUMNS   # a case with padding
+    whole = trajectory_tangent(model, vals, prop, rig, grid)
+    assert whole[2].shape == (grid.n_steps + 1, 8, len(prop))
+    seen, copies = [], []
+
+    def on_nodes(a, b, xs, ws, dx, dw):
+        seen.append((a, b))
+        copies.append([arr[a:b].copy() for arr in (xs, ws, dx, dw)])
+
+    ranged = trajectory_tangent(model, vals, prop, rig, grid, on_nodes=on_nodes)
+    assert len(seen) == forcing_tangent.RANGES
+    assert seen[0][0] == 0 and seen[-1][1] == grid.n_steps + 1
+    assert all(b == a2 for (_, b), (a2, _) in zip(seen, seen[1:]))
+    for a, b in zip(whole, ranged):
+        np.testing.assert_array_equal(a, b)
+    for (a, b), parts in zip(seen, copies):   # what was handed on is what the end holds
+        for arr, part in zip(whole, parts):
+            np.testing.assert_array_equal(arr[a:b], part)
+
+
+def test_the_outputs_beside_the_propagation_are_the_outputs_after_it(swing, monkeypatch):
+    """The outputs of the nodes propagated so far computed in a kernel thread while the
+    propagation goes on (two kernel threads): the sensitivities of the outputs after the
+    propagation (one kernel thread), bit for bit, and the path taken is the one meant."""
+    from station import _aot
+    rig, series = swing
+    model = get_variant(EVERY_FORCE)
+    prob = Problem(model, series, rig)
+    ps = _parameters(model, rig)
+    args = (ps.values(), ps.free_names(), prob.t, rig, prob.grid)
+    taken = []
+    original = ExtendedModel._pipelined
+    monkeypatch.setattr(ExtendedModel, "_pipelined", lambda self, *a: taken.append(1) or original(self, *a))
+    monkeypatch.setattr(_aot, "kernel_threads", lambda: 1)
+    y1, S1 = model.sensitivities(*args)
+    assert not taken
+    monkeypatch.setattr(_aot, "kernel_threads", lambda: 2)
+    y2, S2 = model.sensitivities(*args)
+    assert taken
+    np.testing.assert_array_equal(y2, y1)
+    np.testing.assert_array_equal(S2, S1)

@@ -255,27 +255,22 @@ class ExtendedModel(LinearModel):
         the parameters that shape it (forcing_tangent.trajectory_tangent), then the outputs and their
         tangent along every free parameter (forcing_tangent.observe_general_tangent). The member's
         own quantities' derivatives (eq. (3)'s A and M^-1, the IMU's orientation, the coefficient
-        vector g, ...) by complex step through `_setup` (exact, and no trajectory in it)."""
+        vector g, ...) by complex step through `_setup` (exact, and no trajectory in it).
+
+        With samples on consecutive nodes and more than one kernel thread (not in a joint fit's
+        swing thread), the outputs of the nodes propagated so far are computed in a kernel thread
+        while the propagation goes on (`_pipelined`); else after it, their samples divided among
+        the kernel threads (forcing_tangent.observe_tangent). The numbers are the same either way,
+        bit for bit."""
+        from .. import _aot
         free = list(free)
         dyn = set(self.dynamics_names(values))
         prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
         v, h = complex_step_batch(values, free)
         sy, R_o, gx = self._setup(v, rig)
         cols = [free.index(k) for k in prop]
-        xs, ws, dxs, dws = forcing_tangent.trajectory_tangent(
-            self, values, prop, rig, grid, setup=(sy, gx, np.array([0] + [1 + c for c in cols]), h[cols]))
-        node = grid.nodes(t)
-        if node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)):
-            sl = slice(int(node[0]), int(node[0]) + node.size)
-            xs, ws, dxs, dws = xs[sl], ws[sl], dxs[sl], dws[sl]
-        else:
-            xs, ws, dxs, dws = xs[node], ws[node], dxs[node], dws[node]
+        setup = (sy, gx, np.array([0] + [1 + c for c in cols]), h[cols])
         n = len(free)
-        Txs = np.zeros((t.size, 8, n))
-        Tws = np.zeros((t.size, 4, n))
-        Txs[:, :, cols] = dxs
-        Tws[:, :, cols] = dws
-        del dxs, dws
         c = np.ascontiguousarray
 
         def nominal(a):
@@ -288,13 +283,28 @@ class ExtendedModel(LinearModel):
         bias = np.stack([v[f"bias_{k}"] for k in ("p", "q", "r", "ax", "ay", "az")], -1)
         R_l = np.broadcast_to(v["R_l"], (n + 1,))
         c_mb = self.dcm(v, rig)
+        member_args = (nominal(sy.A), tangent(sy.A), nominal(sy.Minv), tangent(sy.Minv), nominal(pos), tangent(pos),
+                       float(R_l[0].real), tangent(R_l), nominal(c_mb), tangent(c_mb), nominal(bias), tangent(bias),
+                       float(R_o[0].real), tangent(R_o), G0, nominal(gx), tangent(gx))
         y = np.empty((t.size, 6))
         Ty = np.empty((6, n, t.size))
-        forcing_tangent.observe_tangent(
-            c(xs), c(ws), Txs, Tws, (nominal(sy.A), tangent(sy.A), nominal(sy.Minv), tangent(sy.Minv), nominal(pos),
-                                     tangent(pos), float(R_l[0].real), tangent(R_l), nominal(c_mb), tangent(c_mb),
-                                     nominal(bias), tangent(bias), float(R_o[0].real), tangent(R_o), G0, nominal(gx),
-                                     tangent(gx)), y, Ty)
+        Txs = np.zeros((t.size, 8, n))
+        Tws = np.zeros((t.size, 4, n))
+        node = grid.nodes(t)
+        consecutive = bool(node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)))
+        if consecutive and not _aot.in_swing_thread() and _aot.kernel_threads() > 1:
+            self._pipelined(values, prop, rig, grid, setup, int(node[0]), cols, member_args, Txs, Tws, y, Ty)
+        else:
+            xs, ws, dxs, dws = forcing_tangent.trajectory_tangent(self, values, prop, rig, grid, setup=setup)
+            if consecutive:
+                sl = slice(int(node[0]), int(node[0]) + node.size)
+                xs, ws, dxs, dws = xs[sl], ws[sl], dxs[sl], dws[sl]
+            else:
+                xs, ws, dxs, dws = xs[node], ws[node], dxs[node], dws[node]
+            Txs[:, :, cols] = dxs
+            Tws[:, :, cols] = dws
+            del dxs, dws
+            forcing_tangent.observe_tangent(c(xs), c(ws), Txs, Tws, member_args, y, Ty)
         S = np.moveaxis(Ty, 0, 2)   # (n, N, 6), a view of the channel-first array (as the linear tangent's)
         if self._output:
             # the output extensions' maps (complex-step safe) on y + i h S, member by member
@@ -305,6 +315,42 @@ class ExtendedModel(LinearModel):
                 yc = ext.scale_outputs(v, yc, bias)
             return np.real(yc[0]).copy(), np.imag(yc[1:]) / h[:, None, None]
         return y, S
+
+    def _pipelined(self, values, prop, rig, grid, setup, n0, cols, member_args, Txs, Tws, y, Ty):
+        """The trajectory's tangent (one part, forcing_tangent.trajectory_tangent) with the outputs
+        of each range of nodes as it ends, in a kernel thread while this one propagates the next
+        (the propagation ~11 ms a pass of the 30 s Beaver swing, the outputs ~8 ms of CPU: beside
+        each other rather than after). The last range's outputs in two halves, one here. The
+        samples are the nodes n0, n0 + 1, ...: y (N, 6), Ty (6, n, N), Txs (N, 8, n), Tws (N, 4, n)
+        filled, the columns `cols` of Txs, Tws the trajectory's."""
+        N = y.shape[0]
+        mode = _aot.current_mode()
+        pool = _aot.kernel_pool(1)
+        pending = []
+
+        def observe(a, b, xs, ws, dx, dw):   # the samples a..b-1
+            with _aot.in_mode(mode):
+                Txs[a:b][:, :, cols] = dx[n0 + a:n0 + b]
+                Tws[a:b][:, :, cols] = dw[n0 + a:n0 + b]
+                _run(forcing_tangent.observe_general_tangent, xs[n0:n0 + N], ws[n0:n0 + N], Txs, Tws,
+                     *member_args, y, Ty, a, b)
+
+        def on_nodes(a, b, xs, ws, dx, dw):
+            a, b = max(a - n0, 0), min(b - n0, N)
+            if b <= a:
+                return
+            if b < N:
+                pending.append(pool.submit(observe, a, b, xs, ws, dx, dw))
+                return
+            half = (a + b) // 2   # the last range: the propagation is done, both threads observe
+            pending.append(pool.submit(observe, a, half, xs, ws, dx, dw))
+            observe(half, b, xs, ws, dx, dw)
+
+        try:
+            forcing_tangent.trajectory_tangent(self, values, prop, rig, grid, setup=setup, on_nodes=on_nodes)
+        finally:
+            for f in pending:
+                f.result()
 
     def sensitivities(self, values, free, t, rig, grid=None):
         """Outputs y0 (N, 6) and S (len(free), N, 6), S[k] = dy0 / d free[k]: by the trajectory's

@@ -30,6 +30,7 @@ import dataclasses
 import numba
 import numpy as np
 
+from .._aot import run as _run
 from .._aot import run_each as _run_each
 from .equations import INITIAL_STATE, damping_tangent, observe_sample, to_imu_axes
 from .exact import (W_A2, W_B2, W_DJO, W_DJP, W_DJQ, W_DJW, W_J24, W_JI, W_JO, W_JP, W_JQ, W_JW, W_PP, W_QP, W_R,
@@ -121,7 +122,7 @@ def general_with_tangent(x, Tx, g, Tg, r, Tr, use, n, Tn):
 
 @numba.njit(cache=True, nogil=True)
 def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1, dgam2, dgam3, djac, ddc, Tg,
-                              djac_o, dx0, n_steps, xs, ws, dxs, dws):
+                              djac_o, dx0, n_steps, xs, ws, dxs, dws, lo, hi, rem, Trem):
     """`propagate._propagate3` for one member with the extensions' forces (coefficients g, G_LEN),
     in real arithmetic, with its tangent (station.model.tangent.propagate_tangent's recursion, the
     forces' tangent as in the module docstring).
@@ -130,6 +131,13 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     dgam1..3 (S,8,4), djac (S,2,4): their derivatives along the S system columns, which come first
     among the C columns; ddc (8,C), Tg (G_LEN,C), djac_o (C,2,4), dx0 (8,C): the derivatives of dc,
     g, g's jac_o and x0. Fills xs (n+1,8), ws (n+1,4) and their tangents dxs (n+1,8,C), dws (n+1,4,C).
+
+    The steps lo..hi-1 (all: 0, n_steps): the nodes lo..hi filled, so that a caller may take the
+    nodes done while the rest propagates (`trajectory_tangent`'s on_nodes). A range after the
+    first starts from the node lo and the force at lo - 1 its predecessor filled and from the
+    exact remainder it left in rem (4), Trem (4, C) (its last predictor's; zeros before the first
+    range): the operations of one call over every step, so its numbers bit for bit. The node
+    hi's force is computed again by the next range (the same numbers).
 
     The predictor's state tangent is kept whole (the linear kernel needs only its rates): the
     exact remainder reads the whole state.
@@ -144,8 +152,6 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     w = np.empty(4)
     wm = np.empty(4)
     wp = np.empty(4)
-    rem = np.zeros(4)
-    Trem = np.zeros((4, nc))
     Two = np.empty((4, nc))
     dxp = np.empty((8, nc))
     dbase = np.empty((8, nc))
@@ -153,13 +159,19 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
     dvx = np.empty(nc)
     dvy = np.empty(nc)
     b0, bm, bp, db0, dbm, dbp_ = etd3_weights(gam1, gam2, gam3, dgam1, dgam2, dgam3)
-    for i in range(8):
-        x[i] = x0[i]
-        for c in range(nc):
-            dxs[0, i, c] = dx0[i, c]
-    if use:
-        remainder_tangent(x, dxs[0], dc, ddc, g, Tg, djac_o, rem, Trem, wk, tk, Two, dvx, dvy)
-    for n in range(n_steps + 1):
+    if lo == 0:
+        for i in range(8):
+            x[i] = x0[i]
+            for c in range(nc):
+                dxs[0, i, c] = dx0[i, c]
+        if use:
+            remainder_tangent(x, dxs[0], dc, ddc, g, Tg, djac_o, rem, Trem, wk, tk, Two, dvx, dvy)
+    else:   # resumed: the state at node lo, the force before it
+        for i in range(8):
+            x[i] = xs[lo, i]
+        for k in range(4):
+            wm[k] = ws[lo - 1, k]
+    for n in range(lo, hi + 1):
         dx = dxs[n]
         dw = dws[n]
         damping_tangent(x, dx, jac, dc, djac, ddc, w, dw, dvx, dvy)
@@ -168,7 +180,7 @@ def propagate_general_tangent(phi, gam1, gam2, gam3, jac, dc, g, x0, dphi, dgam1
             xs[n, i] = x[i]
         for k in range(4):
             ws[n, k] = w[k]
-        if n == n_steps:
+        if n == hi:
             break
         first = n == 0
         s = 0 if first else 1
@@ -201,19 +213,38 @@ def column_parts(n_columns: int, parts: int) -> list[list[int]]:
     return [list(range(k, n_columns, parts)) for k in range(parts)]
 
 
-def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | None = None, setup=None):
+VECTOR_COLUMNS = 4
+"""A part's columns are padded with zero columns to a multiple of this (the doubles of an AVX2
+vector): the kernel's column loops then run whole vectors only (measured on the 30 s Beaver
+swing's 18 columns, 2026-12-22: 12.0 ms a pass unpadded, 11.3 ms with 20; the numbers bit for
+bit the same, the padding's columns zero)."""
+
+RANGES = 8
+"""`trajectory_tangent` with on_nodes: the steps in this many ranges, each range's nodes handed on
+as it ends (a range costs a kernel call, ~30 us; the last range's outputs are what is left to
+do once the propagation ends)."""
+
+
+def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int = 1, setup=None, on_nodes=None):
     """The nominal trajectory xs (n+1, 8), forces ws (n+1, 4) of an extended model with forces
     (`model._setup` gives g) and their tangents dxs (n+1, 8, C), dws (n+1, 4, C) along the columns
     `prop`: the system's parameters first, then the initial state's (the order the caller gives).
 
-    parts: the columns' parts propagated at once (default the kernel threads, one in a joint
-    fit's swing thread): the columns do not mix, so each part propagates the nominal trajectory
-    with its own columns (`propagate_general_tangent`, the parts in the kernel threads by
-    station._aot.run_each), its numbers those of the columns propagated together, bit for bit.
+    parts: the columns' parts propagated at once (by station._aot.run_each: in the kernel
+    threads, serially in a joint fit's swing thread): the columns do not mix, so each part
+    propagates the nominal trajectory with its own columns (`propagate_general_tangent`), its
+    numbers those of the columns propagated together. Default one: the exact remainder's tangent
+    costs ~9 us a step whatever the columns (10.6 us with 8 of them, 12.1 with 16), so two parts
+    of the 30 s Beaver swing's 18 columns take 19 ms of CPU a pass against one part's 11.3 ms, and
+    beside a busy core (the live station's case) the two parts' wall time is that CPU time (the
+    default model's fit 170 ms against 130 ms, 2026-12-22).
+    on_nodes: with one part, a callable(a, b, xs, ws, dxs, dws) called in this thread after each
+    of RANGES ranges of steps with the nodes a..b-1 final (in order, every node once), while the
+    rest is still to propagate: a caller computes their outputs meanwhile (the arrays are those
+    returned; rows past b-1 are being written).
     setup: (sy, gx, members, h) of a complex-step batch the caller has set up already (the
     model's `_setup` of it; members: the nominal's and each column's batch member; h: their
     steps), so that it is not set up twice; else that of a batch of `prop`'s own."""
-    from .. import _aot
     if setup is None:
         from .contract import complex_step_batch
         v, hs = complex_step_batch(values, prop)
@@ -238,26 +269,47 @@ def trajectory_tangent(model, values, prop: list[str], rig, grid, parts: int | N
     jac, dc, x0, g = (nominal(a) for a in (sy.jac, sy.dc, sy.x0, gx))
     djac = tangent(sy.jac)
     ddc, dx0, Tg = tangent(sy.dc).T, tangent(sy.x0).T, tangent(gx).T
-    n1 = grid.n_steps + 1
+    n_steps = int(grid.n_steps)
+    n1 = n_steps + 1
     nc = len(prop)
-    if parts is None:
-        parts = 1 if _aot.in_swing_thread() else _aot.kernel_threads()
     groups = column_parts(nc, parts)
     c = np.ascontiguousarray
+
+    def padded(a, k):   # the part's columns (last axis), then zero columns to a multiple of VECTOR_COLUMNS
+        out = np.zeros(a.shape[:-1] + (len(k) + (-len(k)) % VECTOR_COLUMNS,))
+        out[..., :len(k)] = a[..., k]
+        return out
+
     calls, out = [], []
     for gr in groups:   # each part's own columns, the system's first (they come first in prop)
         sys_ = [k for k in gr if k < ns]
-        Tgk = c(Tg[:, gr])
-        res = (np.empty((n1, 8)), np.empty((n1, 4)), np.empty((n1, 8, len(gr))), np.empty((n1, 4, len(gr))))
+        Tgk = padded(Tg, gr)
+        width = Tgk.shape[1]
+        res = (np.empty((n1, 8)), np.empty((n1, 4)), np.empty((n1, 8, width)), np.empty((n1, 4, width)))
         calls.append((phi, gam1, gam2, gam3, jac, dc, g, x0, c(dphi[sys_]), c(dgam1[sys_]), c(dgam2[sys_]),
-                      c(dgam3[sys_]), c(djac[sys_]), c(ddc[:, gr]), Tgk, c(Tgk[G_JACO:G_P].T.reshape(len(gr), 2, 4)),
-                      c(dx0[:, gr]), int(grid.n_steps)) + res)
+                      c(dgam3[sys_]), c(djac[sys_]), padded(ddc, gr), Tgk, c(Tgk[G_JACO:G_P].T.reshape(width, 2, 4)),
+                      padded(dx0, gr), n_steps) + res)
         out.append(res)
-    _run_each(propagate_general_tangent, calls)
+    carry = [(np.zeros(4), np.zeros((4, a[-1].shape[2]))) for a in calls]
+    if len(groups) == 1:
+        xs, ws, dxk, dwk = out[0]
+        dx, dw = dxk[:, :, :nc], dwk[:, :, :nc]   # views: the padding left out
+        if on_nodes is None:
+            _run(propagate_general_tangent, *calls[0], 0, n_steps, *carry[0])
+        else:
+            cuts = sorted({n_steps * k // RANGES for k in range(RANGES + 1)}) if n_steps else [0, 0]
+            done = 0
+            for lo, hi in zip(cuts, cuts[1:]):
+                _run(propagate_general_tangent, *calls[0], lo, hi, *carry[0])
+                end = n1 if hi == n_steps else hi   # the node hi is final once the next range has begun
+                on_nodes(done, end, xs, ws, dx, dw)
+                done = end
+        return xs, ws, dx, dw
+    _run_each(propagate_general_tangent, [a + (0, n_steps) + k for a, k in zip(calls, carry)])
     dx, dw = np.empty((n1, 8, nc)), np.empty((n1, 4, nc))
     for gr, (_, _, dxk, dwk) in zip(groups, out):
-        dx[:, :, gr] = dxk
-        dw[:, :, gr] = dwk
+        dx[:, :, gr] = dxk[:, :, :len(gr)]
+        dw[:, :, gr] = dwk[:, :, :len(gr)]
     xs, ws = out[0][0], out[0][1]
     return xs, ws, dx, dw
 
