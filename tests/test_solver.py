@@ -535,3 +535,19 @@ def test_a_joint_fit_by_the_block_inverse_gives_the_dense_svd_s_numbers(monkeypa
         for ra, rb in zip(block[which], dense[which]):
             for (na, sa), (nb, sb) in zip(ra, rb):
                 assert na == nb and sa == pytest.approx(sb, rel=1e-9)
+
+
+def test_the_covariance_is_the_information_inverted_at_the_optimum(beaver):
+    """The Cramer-Rao covariance a converged fit reports is the pseudo-inverse of the information
+    matrix at its final values, recomputed here from the sensitivities there and the noise the
+    residuals give (eqs. (7)-(8)): bit for bit, where the solver takes its last iteration's
+    decomposition instead of decomposing the same matrix again."""
+    rig, _, series = beaver
+    result = fit(series, rig)
+    assert result.converged and result.reason.startswith("the next step")
+    prob = Problem(get_variant("linear"), series, rig)
+    free = list(result.covariance.names)
+    y, mom = prob.moments(result.params.values(), free)
+    Mi, _ = mom.information(prob.noise_var(prob.residuals(y)))
+    cov, _ = solver.pseudo_inverse(solver.decompose(Mi, FitOptions().svd_threshold), free)
+    np.testing.assert_array_equal(result.covariance.matrix, cov)

@@ -699,6 +699,7 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     C = np.zeros((len(free), 0))  # the held directions' constraint covectors, c^T dp = 0
     held: list[HeldDirection] = []
     creeping = 0  # consecutive creeping steps
+    final = None  # (Mi, covariance, dropped) at the last point where the loop ends with them
 
     def cost_at(p: np.ndarray) -> float:
         trial = dict(vals)
@@ -735,7 +736,7 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
             if hold_more(dec, Mi, g):
                 dec = decompose(Mi, opts.svd_threshold, C, arrow)
         while True:
-            Minv, _ = pseudo_inverse(dec, free)
+            Minv, dropped = pseudo_inverse(dec, free)
             dp = Minv @ g
             decrement = float(g @ dp)
             sig = np.sqrt(np.maximum(np.diag(Minv), 1e-300))
@@ -770,6 +771,9 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
             break
         if decrement < opts.grad_tol and len(history) > 1:
             converged, reason = True, "the next step would change the cost by less than the tolerance"
+            # the moments and residuals those of this point: the covariance below is this
+            # decomposition's inverse where no direction is held (the same numbers, bit for bit)
+            final = (Mi, Minv, dropped) if C.shape[1] == 0 else None
             break
         if not accepted:
             if float(np.max(np.abs(dp) / sig)) < 10 * opts.step_tol or decrement < 10 * opts.grad_tol:
@@ -796,8 +800,11 @@ def solve(swings: list[SwingTerm], gps: ParameterSet, opts: FitOptions,
     gps = gps.with_values(vals)
     if Ss is None:  # no step was accepted after the sensitivities were let go: the same S again
         ys, Ss = evaluate_all(vals)
-    Mi, _ = info(Ss, vs)
-    cov, dropped = pseudo_inverse(decompose(Mi, opts.svd_threshold, arrow=arrow), free)
+    if final is not None:
+        Mi, cov, dropped = final
+    else:
+        Mi, _ = info(Ss, vs)
+        cov, dropped = pseudo_inverse(decompose(Mi, opts.svd_threshold, arrow=arrow), free)
     mids = each_swing(lambda a: a[0].coloured_middle(vals, free, a[1], a[2]), zip(swings, Ss, vs),
                       all(mom.S is not None or sw.concurrent(free) for sw, mom in zip(swings, Ss)))
     mid = sum(mids)
