@@ -262,7 +262,6 @@ class ExtendedModel(LinearModel):
         while the propagation goes on (`_pipelined`); else after it, their samples divided among
         the kernel threads (forcing_tangent.observe_tangent). The numbers are the same either way,
         bit for bit."""
-        from .. import _aot
         free = list(free)
         dyn = set(self.dynamics_names(values))
         prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
