@@ -42,6 +42,19 @@ def swing():
     return beaver_swing(0)
 
 
+def _trajectory_case(swing):
+    """(model, values, the trajectory's columns, rig, grid) of every force's model off the truth:
+    the system's columns first, then the initial state's (as the model orders them)."""
+    rig, series = swing
+    model = get_variant(EVERY_FORCE)
+    grid = Problem(model, series, rig).grid
+    ps = _parameters(model, rig)
+    vals, free = ps.values(), ps.free_names()
+    dyn = set(model.dynamics_names(vals))
+    prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
+    return model, vals, prop, rig, grid
+
+
 @pytest.mark.parametrize("name", [DEFAULT, EVERY_FORCE])
 def test_trajectory_tangent_is_the_complex_step_propagation(swing, name):
     rig, series = swing
@@ -164,13 +177,7 @@ def test_the_columns_in_parts_are_the_columns_together(swing, parts):
     """The trajectory's tangent propagated in parts of its columns at once (every part the nominal
     trajectory with its own columns, dealt in turn so that the system's columns spread): the same
     trajectory and tangent as all columns together."""
-    rig, series = swing
-    model = get_variant(EVERY_FORCE)
-    grid = Problem(model, series, rig).grid
-    ps = _parameters(model, rig)
-    vals, free = ps.values(), ps.free_names()
-    dyn = set(model.dynamics_names(vals))
-    prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
+    model, vals, prop, rig, grid = _trajectory_case(swing)
     one = trajectory_tangent(model, vals, prop, rig, grid, parts=1)
     many = trajectory_tangent(model, vals, prop, rig, grid, parts=parts)
     np.testing.assert_array_equal(one[0], many[0])
@@ -206,13 +213,7 @@ def test_the_propagation_in_ranges_is_the_propagation_at_once(swing):
     exact remainder carried from one range to the next): every node handed on once, in order,
     final when handed on, and the trajectory and tangent of one call over every step bit for bit;
     the columns' padding to whole vectors is left out of what it returns."""
-    rig, series = swing
-    model = get_variant(EVERY_FORCE)
-    grid = Problem(model, series, rig).grid
-    ps = _parameters(model, rig)
-    vals, free = ps.values(), ps.free_names()
-    dyn = set(model.dynamics_names(vals))
-    prop = [n for n in free if n in dyn and n not in INITIAL_STATE] + [n for n in free if n in INITIAL_STATE]
+    model, vals, prop, rig, grid = _trajectory_case(swing)
     assert len(prop) % forcing_tangent.VECTOR_COLUMNS   # a case with padding
     whole = trajectory_tangent(model, vals, prop, rig, grid)
     assert whole[2].shape == (grid.n_steps + 1, 8, len(prop))
