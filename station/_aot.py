@@ -34,6 +34,7 @@ JIT kernels serve: nothing else depends on it.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import functools
 import hashlib
@@ -423,8 +424,11 @@ def _at_once(fn, calls: list[tuple]) -> None:
         try:
             fn(*calls[0])
         finally:
-            for f in futures:
-                f.result()
+            # every call ended before anything leaves, an error of one of them included: none
+            # may go on writing into the caller's arrays
+            concurrent.futures.wait(futures)
+        for f in futures:
+            f.result()   # a part's error, as itself
     elif calls:
         fn(*calls[0])
 

@@ -4,6 +4,8 @@ The default model's sensitivities come from the real trajectory and its tangent;
 the contract's complex step through the same model (every member a complex trajectory). The
 trajectory's values are the complex-step propagation's real parts bit for bit, its tangent and
 the sensitivities agree to rounding, and a fit lands where the complex-step fit lands."""
+import time
+
 import numpy as np
 import pytest
 
@@ -255,3 +257,38 @@ def test_the_outputs_beside_the_propagation_are_the_outputs_after_it(swing, monk
     assert taken
     np.testing.assert_array_equal(y2, y1)
     np.testing.assert_array_equal(S2, S1)
+
+
+def test_a_failure_beside_the_propagation_reaches_the_caller_after_every_range_ended(swing, monkeypatch):
+    """An error in the outputs' thread (here: the third range's kernel) reaches the caller of the
+    sensitivities as itself, once the propagation and every range handed on have ended (no
+    kernel thread is left writing into arrays the caller lets go)."""
+    from station import _aot
+    from station.model import extended
+    rig, series = swing
+    model = get_variant(EVERY_FORCE)
+    prob = Problem(model, series, rig)
+    ps = _parameters(model, rig)
+    monkeypatch.setattr(_aot, "kernel_threads", lambda: 2)
+    original = extended._run
+    ranges, running = [], []
+
+    def failing(dispatcher, *args):
+        if dispatcher is forcing_tangent.observe_general_tangent:
+            ranges.append(args[-2:])
+            running.append(1)
+            try:
+                if len(ranges) == 3:
+                    raise ArithmeticError("the third range")
+                if len(ranges) > 3:
+                    time.sleep(0.02)   # the later ranges still running when the error is known
+                return original(dispatcher, *args)
+            finally:
+                running.pop()
+        return original(dispatcher, *args)
+
+    monkeypatch.setattr(extended, "_run", failing)
+    with pytest.raises(ArithmeticError, match="the third range"):
+        model.sensitivities(ps.values(), ps.free_names(), prob.t, rig, prob.grid)
+    assert not running   # every range's call had ended when the error arrived
+    assert len(ranges) == forcing_tangent.RANGES + 1   # the last range in two halves: all ran

@@ -551,3 +551,25 @@ def test_the_covariance_is_the_information_inverted_at_the_optimum(beaver):
     Mi, _ = mom.information(prob.noise_var(prob.residuals(y)))
     cov, _ = solver.pseudo_inverse(solver.decompose(Mi, FitOptions().svd_threshold), free)
     np.testing.assert_array_equal(result.covariance.matrix, cov)
+
+
+def test_a_swing_s_error_reaches_the_solver_once_every_swing_ended(monkeypatch):
+    """The swings evaluated in threads (solver.each_swing): an error of one swing reaches the
+    caller as itself, and only once every other swing's evaluation has ended (a line search goes
+    on to its next trial with no earlier evaluation still running beside it)."""
+    import time
+    monkeypatch.setenv("STATION_SWING_THREADS", "3")
+    monkeypatch.setattr(solver, "THREADS_PAY_SWINGS", 0)
+    ended = []
+
+    def swing(k):
+        if k == 1:
+            raise FitError("swing 1 diverged")
+        time.sleep(0.05 if k == 2 else 0.0)
+        ended.append(k)
+        return k
+
+    with pytest.raises(FitError, match="swing 1 diverged"):
+        solver.each_swing(swing, range(3), True)
+    assert sorted(ended) == [0, 2]
+    assert solver.each_swing(lambda k: 2 * k, range(4), True) == [0, 2, 4, 6]   # in order

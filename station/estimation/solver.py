@@ -83,7 +83,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,7 +185,9 @@ def each_swing(fn: Callable, items: Iterable, concurrent: bool) -> list:
         if _pool is None or _pool[0] != os.getpid():
             _pool = (os.getpid(), ThreadPoolExecutor(max_workers=n, thread_name_prefix="station-swing"))
         pool = _pool[1]
-    return list(pool.map(lambda x: _in_thread(fn, x), items))
+    futures = [pool.submit(_in_thread, fn, x) for x in items]
+    wait(futures)   # every swing ended before anything leaves, an error of one of them included
+    return [f.result() for f in futures]
 
 
 def _in_thread(fn: Callable, x):

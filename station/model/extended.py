@@ -20,6 +20,7 @@ no timing extension moves them (`ExtendedModel._tangent_ready`).
 """
 from __future__ import annotations
 
+import concurrent.futures
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -348,8 +349,11 @@ class ExtendedModel(LinearModel):
         try:
             forcing_tangent.trajectory_tangent(self, values, prop, rig, grid, setup=setup, on_nodes=on_nodes)
         finally:
-            for f in pending:
-                f.result()
+            # every range ended before anything leaves, an error of one of them included: no
+            # kernel thread may go on writing into arrays the caller lets go
+            concurrent.futures.wait(pending)
+        for f in pending:
+            f.result()   # the first range's error, as itself
 
     def sensitivities(self, values, free, t, rig, grid=None):
         """Outputs y0 (N, 6) and S (len(free), N, 6), S[k] = dy0 / d free[k]: by the trajectory's
