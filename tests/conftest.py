@@ -112,3 +112,21 @@ def assert_last_swing_fitted_or_abandoned(entry: dict, stdout: bytes, stderr: by
     assert b"abandoned" in stdout + stderr, (stdout + stderr).decode()
     assert b"station fit" in stdout + stderr, (stdout + stderr).decode()   # how to fit it later
     return "abandoned"
+
+
+def assert_error_waits_for_every_part(run_parts, error: Exception) -> None:
+    """run_parts(part, ks) runs part(k) for each k of ks = [0, 1, 2] at once (in threads): part 1
+    raises `error`, part 2 ends 50 ms after part 0. The error must reach the caller as itself, and
+    only once parts 0 and 2 have ended (none left writing into the caller's arrays)."""
+    ended = []
+
+    def part(k):
+        if k == 1:
+            raise error
+        time.sleep(0.05 if k == 2 else 0.0)
+        ended.append(k)
+        return k
+
+    with pytest.raises(type(error), match=str(error)):
+        run_parts(part, [0, 1, 2])
+    assert sorted(ended) == [0, 2]

@@ -309,15 +309,6 @@ def test_a_part_s_error_reaches_the_caller_once_every_part_ended():
     """`_at_once` (a kernel's parts in the kernel pool): an error of one part reaches the caller as
     itself, and only once every other part has ended (none goes on writing into the caller's
     arrays)."""
-    import time
-    ended = []
-
-    def part(k):
-        if k == 1:
-            raise ArithmeticError("part 1")
-        time.sleep(0.05 if k == 2 else 0.0)
-        ended.append(k)
-
-    with pytest.raises(ArithmeticError, match="part 1"):
-        _aot._at_once(part, [(0,), (1,), (2,)])
-    assert sorted(ended) == [0, 2]
+    from conftest import assert_error_waits_for_every_part
+    assert_error_waits_for_every_part(lambda part, ks: _aot._at_once(part, [(k,) for k in ks]),
+                                      ArithmeticError("part 1"))

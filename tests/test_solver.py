@@ -557,19 +557,9 @@ def test_a_swing_s_error_reaches_the_solver_once_every_swing_ended(monkeypatch):
     """The swings evaluated in threads (solver.each_swing): an error of one swing reaches the
     caller as itself, and only once every other swing's evaluation has ended (a line search goes
     on to its next trial with no earlier evaluation still running beside it)."""
-    import time
+    from conftest import assert_error_waits_for_every_part
     monkeypatch.setenv("STATION_SWING_THREADS", "3")
     monkeypatch.setattr(solver, "THREADS_PAY_SWINGS", 0)
-    ended = []
-
-    def swing(k):
-        if k == 1:
-            raise FitError("swing 1 diverged")
-        time.sleep(0.05 if k == 2 else 0.0)
-        ended.append(k)
-        return k
-
-    with pytest.raises(FitError, match="swing 1 diverged"):
-        solver.each_swing(swing, range(3), True)
-    assert sorted(ended) == [0, 2]
+    assert_error_waits_for_every_part(lambda part, ks: solver.each_swing(part, ks, True),
+                                      FitError("swing 1 diverged"))
     assert solver.each_swing(lambda k: 2 * k, range(4), True) == [0, 2, 4, 6]   # in order
