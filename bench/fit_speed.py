@@ -4,7 +4,9 @@ Prints the median wall time of station.estimation.fit (modified Gauss-Newton, ex
 tangent-linear sensitivities) beside a baseline fit of the same model, data and start values with
 scipy.optimize.least_squares (trust-region reflective, finite-difference Jacobian '2-point'),
 and their ratio, first with the machine as it is, then with a CPU hog it starts itself (one busy
-process per core but one: the other core busy, as in the live station). Prints the machine, the
+process per core but one: the other core busy, as in the live station), and how much the
+baseline's own model evaluation (one thread) slowed beside the hog: where it slows, the second
+core is not a free core on this host, and the busy figures move with it. Prints the machine, the
 BLAS and kernel threads and the load average beside every figure, and a fresh interpreter's first
 fit against its warm ones, the swing read from a file as `station fit` has it: with the fit's
 kernels by their ahead-of-time twins (station._aot, built by `station compile`: the linear and the
@@ -177,6 +179,7 @@ def main() -> None:
           f"{numba.get_num_threads()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
           + ("; sensitivities by complex step (--complex-step)" if args.complex_step else ""))
     cases = [("idle", 0)] + ([] if args.no_busy else [("busy", max(1, (os.cpu_count() or 2) - 1))])
+    per_evaluation = {}   # the baseline's model evaluation [s] in each case: the machine's own speed
     for label, hogs in cases:
         stop = multiprocessing.Event()
         procs = [multiprocessing.Process(target=_hog, args=(stop,), daemon=True) for _ in range(hogs)]
@@ -208,6 +211,13 @@ def main() -> None:
                   f"difference {(est_b[n] - result.params[n].value) / result.sigma[n]:+.2f} sigma")
         other = "" if args.model == "linear" else " (the baseline fits the linear model: not the same problem)"
         print(f"  ratio baseline/station: {t_base / t_fit:.1f}x  (goal >= 15x){other}")
+        per_evaluation[label] = t_base / statistics.median(nfev[3])
+    if "busy" in per_evaluation:
+        slow = per_evaluation["busy"] / per_evaluation["idle"]
+        print(f"the machine beside the hog: the baseline's model evaluation (one thread, no station kernel "
+              f"threads) {per_evaluation['busy'] * 1e3:.2f} ms against {per_evaluation['idle'] * 1e3:.2f} ms idle, "
+              f"{slow:.2f}x" + ("  (the second core is not a free core here: shared with other work on the "
+                                "host, so every busy figure above moves with it)" if slow > 1.1 else ""))
     if args.complex_step:
         return
     from station import _aot
