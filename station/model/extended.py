@@ -37,6 +37,7 @@ from .equations import DAMPING, DYNAMICS, INITIAL_STATE, STRUCTURE, observe
 from .exact import TAU_EPS, arm_ratios
 from .linear import LinearModel
 from .propagate import Grid, propagate
+from .tangent import _nodes as grid_nodes
 
 KINDS = ("structure", "forcing", "output", "timing", "status")
 
@@ -290,8 +291,7 @@ class ExtendedModel(LinearModel):
         Ty = np.empty((6, n, t.size))
         Txs = np.zeros((t.size, 8, n))
         Tws = np.zeros((t.size, 4, n))
-        node = grid.nodes(t)
-        consecutive = bool(node.size and np.array_equal(node, np.arange(node[0], node[0] + node.size)))
+        node, consecutive = grid_nodes(grid, t)
         if consecutive and not _aot.in_swing_thread() and _aot.kernel_threads() > 1:
             self._pipelined(values, prop, rig, grid, setup, int(node[0]), cols, member_args, Txs, Tws, y, Ty)
         else:

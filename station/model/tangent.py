@@ -338,7 +338,7 @@ def output_matrix(A, Minv, pos, R_l, c_mb, bias, R_o, g):
         f_B = (R_o q''_1 + z_M q''_4 - y_M q''_3 + g theta,  -R_l q''_2 + x_M q''_3,  -x_M q''_4 - g),
         y = [C_MB omega_B; C_MB f_B] + bias.
 
-    Returns C (6, 13) and its parts Q (4, 13) (q'' = Q z), Ob (3, 13), Fb (3, 13)."""
+    Returns C (6, 13)."""
     xm, ym, zm = pos
     Q = np.zeros((4, 13))
     Q[:, :4] = A
@@ -355,7 +355,7 @@ def output_matrix(A, Minv, pos, R_l, c_mb, bias, R_o, g):
     C[:3] = c_mb @ Ob
     C[3:] = c_mb @ Fb
     C[:, 12] += bias
-    return C, Q, Ob, Fb
+    return C
 
 
 def free_response(model, values: dict[str, float], t: np.ndarray, rig, grid) -> tuple[np.ndarray, np.ndarray] | None:
@@ -378,7 +378,7 @@ def free_response(model, values: dict[str, float], t: np.ndarray, rig, grid) -> 
     pos = np.array([values[n] for n in OUTPUT_POSITION], dtype=float)
     bias = np.array([values[n] for n in OUTPUT_BIAS], dtype=float)
     C = output_matrix(sy.A[0].real, sy.Minv[0].real, pos, float(values["R_l"]), cmb, bias,
-                      float(rig.pendulum_length), G0)[0]
+                      float(rig.pendulum_length), G0)
     n_hi = int(node[-1]) + 1
     R = np.empty((n_hi, 6, 8))   # C[:, :8] Phi^n
     R[0] = C[:, :8]
